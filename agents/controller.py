@@ -1,0 +1,182 @@
+"""One decision of one robot: heading (eq. 14) and path velocity (eq. 15) for a tick.
+
+Pure: the observation, the relation, the parameters and this tick's noise
+samples go in; the turn rate and the next path velocity come out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents import dynamics as dyn
+from agents.params import Params
+from agents.sensing import predicted_disc_readings
+from protocol.messages import Relation
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LeaderState:
+    """What a follower knows of its leader: pose, path velocity and body radius."""
+
+    x: float
+    y: float
+    phi: float
+    v: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot senses this tick (its ``sense`` message and its leader's ``state``)."""
+
+    x: float
+    y: float
+    phi: float
+    v: float
+    radius: float
+    ir_m: FloatArray
+    target: tuple[float, float] | None
+    leader: LeaderState | None
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """The IR ring as the agent knows it."""
+
+    zeta: FloatArray
+    sector_width: float
+    range_m: float
+    offsets: FloatArray
+
+
+@dataclass(frozen=True)
+class Decision:
+    omega: float
+    v_next: float
+    phi_dot: float
+    f_obstacles: float
+    f_formation: float
+    v_d: float
+    regime: Literal["leader", "formation", "obstacle"]
+    masked: int
+
+
+@dataclass(frozen=True)
+class FormationDrive:
+    """The formation (or target) contribution: phi-dot, its attractor direction, v_formation."""
+
+    rate: float
+    direction: float
+    speed: float
+
+
+def target_drive(obs: Observation, p: Params) -> FormationDrive:
+    """Team leader: target attractor and min(v_cruise, d_tar/T_2c,tar); stops on arrival."""
+    if obs.target is None:
+        return FormationDrive(0.0, obs.phi, 0.0)
+    d_tar = math.hypot(obs.target[0] - obs.x, obs.target[1] - obs.y)
+    if d_tar < p.arrive_radius:
+        return FormationDrive(0.0, obs.phi, 0.0)
+    psi_tar = dyn.bearing(obs.x, obs.y, *obs.target)
+    return FormationDrive(
+        dyn.target_rate(obs.phi, psi_tar, p.lambda_tar),
+        psi_tar,
+        dyn.target_speed(d_tar, p.v_cruise, p.t2c_tar),
+    )
+
+
+def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Params) -> FormationDrive:
+    """Line (eqs. 1-5, 18), column (eqs. 6, 17) or oblique (eqs. 7-9, 17) toward leader j."""
+    if relation.kind == "line":
+        psi_ij = dyn.bearing(obs.x, obs.y, j.x, j.y)
+        d_ij = dyn.gap(obs.x, obs.y, j.x, j.y, obs.radius, j.radius)
+        rate = dyn.line_rate(obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line,
+                             p.delta_psi, p.mu, p.c4_line_side)
+        direction = dyn.line_resultant_attractor(psi_ij, d_ij, relation.d, relation.side,
+                                                 p.delta_psi, p.mu, p.c4_line_side)
+        lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
+        speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
+    else:
+        if relation.kind == "oblique":
+            tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,
+                                                 obs.radius, j.radius)
+            d_desired = dyn.virtual_gap(relation.d, relation.theta, obs.radius, j.radius)
+            gain = p.k_oblique
+        else:
+            tx, ty, d_desired, gain = j.x, j.y, relation.d, p.k_col
+        if p.c7_give_way:
+            lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
+            if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
+                return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0)
+        direction = dyn.bearing(obs.x, obs.y, tx, ty)
+        rate = (dyn.oblique_rate if relation.kind == "oblique" else dyn.column_rate)(
+            obs.phi, direction, gain)
+        d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
+        speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
+    return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max))
+
+
+def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np.bool_]:
+    """Correction C1: sensors whose return the leader's body explains."""
+    j = obs.leader
+    if j is None:
+        return np.zeros(len(sensors.zeta), dtype=bool)
+    predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets,
+                                        j.x, j.y, j.radius)
+    result: NDArray[np.bool_] = np.abs(obs.ir_m - predicted) <= p.mask_tolerance
+    return result
+
+
+def decide(
+    obs: Observation, relation: Relation, sensors: SensorModel, p: Params,
+    xi_heading: float, xi_velocity: float,
+) -> Decision:
+    """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick."""
+    sensed = obs.ir_m < sensors.range_m
+    masked = np.zeros_like(sensed)
+    if (p.c1_leader_masking and relation.kind in ("column", "oblique")
+            and obs.leader is not None and sensed.any()):
+        masked = leader_mask(obs, sensors, p) & sensed
+        sensed = sensed & ~masked
+    d_s = obs.ir_m[sensed]
+    zeta_s = sensors.zeta[sensed]
+    lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
+    sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
+    f_obstacles = dyn.obstacle_rate(zeta_s, lambda_s, sigma_s)
+
+    regime: Literal["leader", "formation", "obstacle"]
+    if relation.leader is None:
+        drive, regime = target_drive(obs, p), "leader"
+    elif obs.leader is None:
+        drive, regime = FormationDrive(0.0, obs.phi, 0.0), "formation"
+    else:
+        drive, regime = follower_drive(obs, relation, obs.leader, p), "formation"
+
+    phi_dot = f_obstacles + drive.rate
+    noise = dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
+    omega = dyn.clamp(phi_dot + noise, -p.omega_max, p.omega_max)
+
+    v_d = drive.speed
+    if d_s.size:
+        all_sigma = np.zeros_like(sensors.zeta)
+        all_sigma[sensed] = sigma_s
+        obstructed = dyn.in_obstacle_regime(sensors.zeta, all_sigma, sensed)
+        if (not obstructed and p.c6_yielding and relation.kind in ("column", "oblique")):
+            obstructed = dyn.direction_obstructed(drive.direction, obs.phi, sensors.zeta,
+                                                  all_sigma, sensed)
+        if obstructed:
+            v_obs = dyn.obstacle_speed(float(d_s.min()), p.t2c_obs)
+            v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
+            regime = "obstacle"
+    v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)
+    v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
+    v_next = dyn.clamp(v_next, p.v_min, p.v_max)
+    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime,
+                    int(masked.sum()))

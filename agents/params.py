@@ -1,0 +1,98 @@
+"""The parameter table: every constant of the dynamics, with symbol, unit and default.
+
+Defaults are design.md section 5.1's constants that worked, with the six
+corrections C1-C6 on.  ``paper_literal`` turns the corrections off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+
+def _p(default: float | bool, symbol: str, unit: str, doc: str) -> Any:
+    return field(default=default, metadata={"symbol": symbol, "unit": unit, "doc": doc})
+
+
+CORRECTIONS = (
+    "c1_leader_masking",
+    "c2_obstacle_speed_cap",
+    "c3_line_along_track",
+    "c4_line_side",
+    "c5_continuous_column_speed",
+    "c6_yielding",
+    "c7_give_way",
+)
+
+
+@dataclass(frozen=True)
+class Params:
+    """Constants of one robot's dynamics (design.md section 5)."""
+
+    dt: float = _p(0.05, "dt", "s", "integration step (forward Euler, Euler-Maruyama)")
+    k_line: float = _p(2.0, "k_i", "1/s", "line attractor strength, eqs. 2-3")
+    delta_psi: float = _p(math.pi / 4, "Delta_psi", "rad", "approach/divert offset, eqs. 2-3")
+    mu: float = _p(0.1, "mu", "m", "sigmoid width of k_app, eq. 4")
+    k_col: float = _p(2.0, "k_col", "1/s", "column attractor strength, eq. 6")
+    k_oblique: float = _p(2.0, "k_oblique", "1/s", "oblique attractor strength, eq. 8")
+    beta1: float = _p(1 / (3.5 * 0.05), "beta_1", "1/s", "force-let strength, eq. 12")
+    beta2: float = _p(0.2, "beta_2", "m", "force-let decay length, eq. 12")
+    lambda_tar: float = _p(1.0, "lambda_tar", "1/s", "target attractor strength (team leader)")
+    q_heading: float = _p(0.005, "Q", "rad^2/s", "heading noise variance, f_stoch of eq. 14")
+    q_velocity: float = _p(0.0, "Q_v", "m^2/s^3", "path-velocity noise variance, g_stoch of eq. 15")
+    c_v: float = _p(2.0, "c_v", "1/s", "path-velocity relaxation rate, eq. 15")
+    t2c: float = _p(2.0, "T_2c", "s", "time to contact for gap keeping, eq. 17")
+    t2c_obs: float = _p(2.0, "T_2c,obs", "s", "time to contact with obstacles, eq. 16")
+    t2c_tar: float = _p(5.0, "T_2c,tar", "s", "time to contact with the target (team leader)")
+    t2c_line: float = _p(5.0, "T_2c,line", "s", "along-track time constant, correction C3")
+    v_cruise: float = _p(0.2, "v_cruise", "m/s", "team leader's cruise speed")
+    v_max: float = _p(0.3, "v_max", "m/s", "largest path velocity")
+    v_min: float = _p(0.0, "v_min", "m/s", "smallest path velocity (negative allows reversing)")
+    omega_max: float = _p(2.0, "omega_max", "rad/s", "largest turn rate")
+    arrive_radius: float = _p(0.1, "r_arrive", "m", "team leader stops within this of the target")
+    mask_tolerance: float = _p(0.03, "epsilon_mask", "m", "C1: a return within this of the leader's predicted hit is the leader")
+    c1_leader_masking: bool = _p(True, "C1", "", "column/oblique follower ignores IR returns explained by its leader")
+    c2_obstacle_speed_cap: bool = _p(True, "C2", "", "obstacle speed is a cap: min(v_formation, d_min/T_2c,obs)")
+    c3_line_along_track: bool = _p(True, "C3", "", "line speed v_j + a/T_2c,line with a the along-track lag")
+    c4_line_side: bool = _p(True, "C4", "", "line attractors at psi_d -/+ s*Delta_psi for either side")
+    c5_continuous_column_speed: bool = _p(True, "C5", "", "eq. 17 as one continuous branch")
+    c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
+    c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
+    give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this fraction of D")
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "k_line", "mu", "k_col", "k_oblique", "beta2", "c_v", "t2c",
+                     "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
+        for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
+        if self.v_min > self.v_max:
+            raise ValueError(f"v_min {self.v_min} must not exceed v_max {self.v_max}")
+
+    def paper_literal(self) -> Params:
+        """The same constants with every correction C1-C6 off (the paper as written)."""
+        return replace(self, **{name: False for name in CORRECTIONS})
+
+    def with_overrides(self, overrides: dict[str, float | bool]) -> Params:
+        """A copy with some parameters replaced; unknown names raise KeyError."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise KeyError(unknown[0])
+        return replace(self, **overrides)
+
+    def as_dict(self) -> dict[str, float | bool]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def parameter_table() -> list[tuple[str, str, str, str, str]]:
+    """(name, paper symbol, unit, default, meaning) for every parameter: the README's table."""
+    defaults = Params()
+    return [
+        (f.name, f.metadata["symbol"], f.metadata["unit"], repr(getattr(defaults, f.name)),
+         f.metadata["doc"])
+        for f in fields(Params)
+    ]

@@ -1,0 +1,72 @@
+"""The in-process run: world, agents and observers on one InProcessBus, in lockstep.
+
+The reference run of design.md section 4: deterministic for a given scenario
+and seed, whatever the machine.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from agents.node import AgentNode
+from agents.params import Params
+from deploy.runconfig import run_config, schedule
+from deploy.scenario import Scenario
+from protocol.bus import InProcessBus
+from protocol.codec import encode
+from protocol.keys import Keys
+from recording.truth_log import TruthLog
+from world.node import WorldNode
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class RunOutput:
+    truth: TruthLog
+    ticks: int
+    wall_s: float
+    messages: int
+
+
+class LockstepError(RuntimeError):
+    """An agent did not answer within a tick on the in-process bus (a bug, never a timing)."""
+
+
+def run_inprocess(
+    scenario: Scenario, params: Params, run: str = "inprocess",
+    progress: Progress | None = None, attach: Callable[[InProcessBus, Keys], None] | None = None,
+) -> RunOutput:
+    """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers."""
+    bus = InProcessBus()
+    keys = Keys(run)
+    config = run_config(scenario, run, params)
+    truth = TruthLog(bus, keys)
+    if attach is not None:
+        attach(bus, keys)
+    world = WorldNode(bus, keys, config)
+    agents = [AgentNode(bus, keys, r.id, config, params) for r in config.robots]
+    commands = schedule(scenario)
+    ticks = scenario.ticks
+    started = time.perf_counter()
+    try:
+        for tick in range(ticks + 1):
+            while commands and commands[0].tick <= tick + 1:
+                bus.publish(keys.team_command(), encode(commands.pop(0)))
+            world.begin_tick()
+            bus.pump()
+            if tick == ticks:
+                break
+            if not world.ready():
+                raise LockstepError(f"tick {tick}: not every agent sent its cmd")
+            world.end_tick()
+            if progress is not None and tick % 200 == 0:
+                progress(tick, ticks)
+    finally:
+        wall_s = time.perf_counter() - started
+        for agent in agents:
+            agent.close()
+        world.close()
+    return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered)

@@ -1,0 +1,59 @@
+"""The run summary: the measures of design.md section 7, as JSON and as text."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from recording.metrics import PhaseSpec, count_collisions, measure_phases, min_separation
+from recording.truth_log import TruthLog
+
+
+def summarize(
+    truth: TruthLog, phases: Sequence[PhaseSpec], radii: Sequence[float], dt: float,
+    **header: Any,
+) -> dict[str, Any]:
+    """The JSON summary: header fields, then collisions, separation and per-phase measures."""
+    poses = truth.poses()
+    r = np.asarray(radii, dtype=float)
+    separation = min_separation(poses, r)
+    results = measure_phases(phases, poses, r, dt)
+    return {
+        **header,
+        "ticks": len(poses) - 1,
+        "sim_s": round((len(poses) - 1) * dt, 9),
+        "collisions": count_collisions(truth.contacts()),
+        "min_separation_m": None if math.isinf(separation) else round(separation, 6),
+        "converged": all(p.converged and p.on_time for p in results),
+        "phases": [p.as_dict() for p in results],
+    }
+
+
+def _m(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def render_text(summary: dict[str, Any]) -> str:
+    """A human summary of one run."""
+    lines = [
+        f"scenario {summary['scenario']}  mode {summary['mode']}  seed {summary['seed']}",
+        f"  {summary['ticks']} ticks ({summary['sim_s']:.1f} s sim) in {summary['wall_s']:.2f} s wall"
+        f"  ({summary['ticks'] / max(summary['wall_s'], 1e-9):,.0f} ticks/s)",
+        f"  collisions {summary['collisions']}  min separation {_m(summary['min_separation_m'])} m",
+        "  phase          start   settled   deadline   final err   max err after",
+    ]
+    for p in summary["phases"]:
+        settled = "never" if p["settling_s"] is None else f"{p['settling_s']:.1f} s"
+        deadline = "-" if p["deadline_s"] is None else f"{p['deadline_s']:.0f} s"
+        mark = "ok" if p["converged"] and p["on_time"] else "LATE" if p["converged"] else "FAIL"
+        lines.append(
+            f"  {p['formation']:<12} {p['start_s']:6.1f} s  {settled:>8}  {deadline:>8}"
+            f"  {_m(p['final_error_m']):>8} m  {_m(p['max_error_after_settle_m']):>8} m  {mark}"
+        )
+    if "out" in summary:
+        lines.append(f"  recording: {summary['out']}")
+    lines.append("converged: " + ("yes, every phase on time" if summary["converged"] else "NO"))
+    return "\n".join(lines)

@@ -1,0 +1,222 @@
+"""Typed messages of the wire contract (design.md section 3).
+
+Every message is a frozen ``msgspec.Struct`` carrying ``schema`` (the schema
+version) and a ``type`` tag.  Units: metres, radians, seconds; ``t_s`` is sim
+time since the run's start.  Floats must be finite (a NaN or an infinity in a
+payload is rejected on decode).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+SCHEMA_VERSION = 1
+
+Finite = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]
+"""A finite float (the bounds reject NaN and infinities)."""
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e12)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e12)]
+RobotId = Annotated[int, msgspec.Meta(ge=0, lt=1_000_000)]
+Tick = Annotated[int, msgspec.Meta(ge=0)]
+RelationKind = Literal["line", "column", "oblique"]
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, tag=True):
+    """Base of every message: the schema version is checked on decode."""
+
+    schema: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        if self.schema != SCHEMA_VERSION:
+            raise ValueError(
+                f"schema version {self.schema} is not {SCHEMA_VERSION} (this build's)"
+            )
+
+
+# --- world -> robots ---------------------------------------------------------
+
+
+class WorldTick(Message, frozen=True, kw_only=True, tag="tick"):
+    """``world/tick``: the lockstep clock."""
+
+    tick: Tick
+    t_s: NonNegative
+
+
+class Sense(Message, frozen=True, kw_only=True, tag="sense"):
+    """``robot/<id>/sense``: odometry, IR readings and the target, for one robot.
+
+    ``ir_m[s]`` is the distance from the body surface to the nearest obstruction
+    in sensor s's sector; a reading equal to the sensor range means nothing sensed.
+    """
+
+    tick: Tick
+    t_s: NonNegative
+    robot: RobotId
+    x: Finite
+    y: Finite
+    phi: Finite
+    ir_m: list[NonNegative]
+    target: tuple[Finite, Finite] | None = None
+
+
+# --- robot -> followers / world ----------------------------------------------
+
+
+class State(Message, frozen=True, kw_only=True, tag="state"):
+    """``robot/<id>/state``: what a leader tells its followers (eqs. 17-18 need v_j)."""
+
+    tick: Tick
+    t_s: NonNegative
+    robot: RobotId
+    x: Finite
+    y: Finite
+    phi: Finite
+    v: Finite
+
+
+class Cmd(Message, frozen=True, kw_only=True, tag="cmd"):
+    """``robot/<id>/cmd``: path velocity (m/s) and turn rate (rad/s) for this tick."""
+
+    tick: Tick
+    robot: RobotId
+    v: Finite
+    omega: Finite
+
+
+class Diag(Message, frozen=True, kw_only=True, tag="diag"):
+    """``robot/<id>/diag``: what the agent computed this tick, for observers."""
+
+    tick: Tick
+    t_s: NonNegative
+    robot: RobotId
+    regime: Literal["leader", "formation", "obstacle"]
+    leader: RobotId | None
+    f_obstacles: Finite
+    f_formation: Finite
+    phi_dot: Finite
+    v_d: Finite
+    compute_us: NonNegative
+    received: int = 0
+    stale: int = 0
+    malformed: int = 0
+
+
+# --- observers ---------------------------------------------------------------
+
+
+class RobotTruth(msgspec.Struct, frozen=True, kw_only=True):
+    id: RobotId
+    x: Finite
+    y: Finite
+    phi: Finite
+    v: Finite
+    alive: bool = True
+
+
+class Contact(msgspec.Struct, frozen=True, kw_only=True):
+    """A body contact: robot ``a`` touched ``other`` ("robot", "wall", "circle", "polygon")."""
+
+    a: RobotId
+    other: Literal["robot", "wall", "circle", "polygon"]
+    index: int
+    x: Finite
+    y: Finite
+
+
+class Truth(Message, frozen=True, kw_only=True, tag="truth"):
+    """``world/truth``: every pose and this tick's contacts (never read by agents)."""
+
+    tick: Tick
+    t_s: NonNegative
+    robots: list[RobotTruth]
+    contacts: list[Contact] = []
+
+
+class WorldMap(Message, frozen=True, kw_only=True, tag="map"):
+    """``world/map``: the arena's walls (bounds) and obstacles."""
+
+    bounds: tuple[Finite, Finite, Finite, Finite]
+    circles: list[tuple[Finite, Finite, Positive]] = []
+    polygons: list[list[tuple[Finite, Finite]]] = []
+
+
+# --- supervisor -> robots ----------------------------------------------------
+
+
+class Relation(msgspec.Struct, frozen=True, kw_only=True):
+    """How robot ``robot`` follows ``leader`` (None: the team leader, drives to the target).
+
+    ``d`` is the desired gap between the bodies (m), ``theta`` the oblique
+    angle (rad), ``side`` +1 for a line follower on its leader's left, -1 right.
+    """
+
+    robot: RobotId
+    leader: RobotId | None = None
+    kind: RelationKind | None = None
+    d: NonNegative = 0.0
+    theta: Finite = 0.0
+    side: Literal[-1, 1] = 1
+
+
+class TeamCommand(Message, frozen=True, kw_only=True, tag="command"):
+    """``team/command``: a formation switch and/or a target move, effective at ``tick``.
+
+    The supervisor sends it ahead of time; an agent subscribes to a new
+    leader on receipt and switches at the first ``sense`` of ``tick`` or later,
+    so the switch never depends on the order in which messages arrive.
+    """
+
+    seq: int
+    tick: Tick
+    t_s: NonNegative
+    formation: str | None = None
+    relations: list[Relation] | None = None
+    target: tuple[Finite, Finite] | None = None
+
+
+class SensorSpec(msgspec.Struct, frozen=True, kw_only=True):
+    """The IR ring: sensors at ``zeta`` (rad, from the heading), each a sector."""
+
+    zeta: list[Finite]
+    sector_width: Positive
+    rays_per_sensor: Annotated[int, msgspec.Meta(ge=1, le=64)]
+    range_m: Positive
+    noise_std_m: NonNegative = 0.0
+
+
+class RobotSpec(msgspec.Struct, frozen=True, kw_only=True):
+    id: RobotId
+    radius: Positive
+    x: Finite
+    y: Finite
+    phi: Finite
+
+
+class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
+    """``run/config``: everything a process needs to take part in a run."""
+
+    run: str
+    scenario: str
+    seed: int
+    dt: Positive
+    robots: list[RobotSpec]
+    relations: list[Relation]
+    formation: str
+    target: tuple[Finite, Finite]
+    sensors: SensorSpec
+    world: WorldMap
+    v_max: Positive
+    v_min: Finite
+    omega_max: Positive
+    params: dict[str, float | bool] = {}
+
+
+AnyMessage = (
+    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig
+)
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig,
+)

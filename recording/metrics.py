@@ -1,0 +1,185 @@
+"""The measures of design.md section 7, as pure functions of a trajectory.
+
+- phibar: each robot's heading low-passed with a 3 s time constant, the
+  reference direction its followers are measured against.
+- e_i(t) = |p_i - p_i*| for each follower; E(t) = max_i e_i.
+- A phase has converged at t_c when every follower stays within
+  tolerance * D_i of its place for ``hold_s`` (D_i = d_i + R_i + R_leader).
+- Shape error: a configuration against another after the best rigid alignment.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.messages import Relation
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """A phase to measure: from ``start_tick`` on, these relations."""
+
+    start_tick: int
+    formation: str
+    relations: tuple[Relation, ...]
+    converge_within_s: float | None = None
+    hold_s: float = 5.0
+    tolerance: float = 0.1
+
+
+@dataclass(frozen=True)
+class PhaseResult:
+    formation: str
+    start_s: float
+    converged: bool
+    settling_s: float | None
+    deadline_s: float | None
+    on_time: bool
+    final_error_m: float
+    max_error_after_settle_m: float | None
+
+    def as_dict(self) -> dict[str, object]:
+        return dict(self.__dict__)
+
+
+def reference_headings(phi: FloatArray, dt: float, tau_s: float = 3.0) -> FloatArray:
+    """phibar_k = phibar_{k-1} + (1 - exp(-dt/tau)) wrap(phi_k - phibar_{k-1}), phibar_0 = phi_0."""
+    alpha = 1.0 - math.exp(-dt / tau_s)
+    out = np.empty_like(phi)
+    out[0] = phi[0]
+    for k in range(1, len(phi)):
+        diff = np.remainder(phi[k] - out[k - 1] + np.pi, 2 * np.pi) - np.pi
+        out[k] = out[k - 1] + alpha * diff
+    return out
+
+
+def desired_positions(
+    poses: FloatArray, phibar: FloatArray, relation: Relation, radius_i: float, radius_j: float
+) -> FloatArray:
+    """(T, 2) p_i* over time for one follower, from its leader's poses and phibar."""
+    assert relation.leader is not None
+    j = relation.leader
+    centre = relation.d + radius_i + radius_j
+    h = np.stack([np.cos(phibar[:, j]), np.sin(phibar[:, j])], axis=1)
+    n = np.stack([-h[:, 1], h[:, 0]], axis=1)
+    p_j = poses[:, j, :2]
+    if relation.kind == "line":
+        offset = relation.side * centre * n
+    elif relation.kind == "column":
+        offset = -centre * h
+    else:
+        offset = centre * (math.sin(relation.theta) * n - math.cos(relation.theta) * h)
+    result: FloatArray = p_j + offset
+    return result
+
+
+def follower_errors(
+    poses: FloatArray, phibar: FloatArray, relations: Sequence[Relation], radii: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(errors (T, N) with NaN for the team leader, tolerance scale D_i (N,))."""
+    T, N, _ = poses.shape
+    errors = np.full((T, N), np.nan)
+    scale = np.full(N, np.nan)
+    for r in relations:
+        if r.leader is None:
+            continue
+        target = desired_positions(poses, phibar, r, radii[r.robot], radii[r.leader])
+        errors[:, r.robot] = np.hypot(*(poses[:, r.robot, :2] - target).T)
+        scale[r.robot] = r.d + radii[r.robot] + radii[r.leader]
+    return errors, scale
+
+
+def measure_phase(
+    spec: PhaseSpec, end_tick: int, poses: FloatArray, phibar: FloatArray, radii: FloatArray,
+    dt: float,
+) -> PhaseResult:
+    """Settling time and errors of one phase, ticks [start_tick, end_tick)."""
+    window = slice(spec.start_tick, end_tick)
+    errors, scale = follower_errors(poses[window], phibar[window], spec.relations, radii)
+    followers = ~np.isnan(scale)
+    team_error = np.nanmax(errors, axis=1) if followers.any() else np.zeros(len(errors))
+    within = np.all(errors[:, followers] <= spec.tolerance * scale[followers], axis=1)
+    hold = int(round(spec.hold_s / dt))
+    settle: int | None = None
+    # the first k from which `within` holds for hold + 1 consecutive ticks
+    run = 0
+    for k in range(len(within)):
+        run = run + 1 if within[k] else 0
+        if run > hold:
+            settle = k - hold
+            break
+    start_s = spec.start_tick * dt
+    settling_s = None if settle is None else settle * dt
+    return PhaseResult(
+        formation=spec.formation, start_s=round(start_s, 9), converged=settle is not None,
+        settling_s=settling_s, deadline_s=spec.converge_within_s,
+        on_time=settle is not None and (spec.converge_within_s is None
+                                        or settling_s <= spec.converge_within_s),  # type: ignore[operator]
+        final_error_m=float(team_error[-1]),
+        max_error_after_settle_m=None if settle is None else float(team_error[settle:].max()),
+    )
+
+
+def reference_errors(
+    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float
+) -> FloatArray:
+    """E(t) = max_i e_i over the whole run (T,), each tick measured against its phase."""
+    phibar = reference_headings(poses[:, :, 2], dt)
+    out = np.zeros(len(poses))
+    for k, spec in enumerate(phases):
+        end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)
+        errors, _ = follower_errors(poses[spec.start_tick:end], phibar[spec.start_tick:end],
+                                    spec.relations, radii)
+        if not np.all(np.isnan(errors)):
+            out[spec.start_tick:end] = np.nanmax(errors, axis=1)
+    return out
+
+
+def measure_phases(
+    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float
+) -> list[PhaseResult]:
+    phibar = reference_headings(poses[:, :, 2], dt)
+    results = []
+    for k, spec in enumerate(phases):
+        end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)
+        results.append(measure_phase(spec, end, poses, phibar, radii, dt))
+    return results
+
+
+def min_separation(poses: FloatArray, radii: FloatArray) -> float:
+    """Smallest gap between any two robot bodies over the run (m)."""
+    N = poses.shape[1]
+    if N < 2:
+        return math.inf
+    i, j = np.triu_indices(N, 1)
+    centre = np.hypot(poses[:, i, 0] - poses[:, j, 0], poses[:, i, 1] - poses[:, j, 1])
+    return float((centre - radii[i] - radii[j]).min())
+
+
+def count_collisions(contacts_per_tick: Sequence[Sequence[tuple[int, str, int]]]) -> int:
+    """Contact episodes: a (robot, other, index) contact that was not there the tick before."""
+    count = 0
+    previous: set[tuple[int, str, int]] = set()
+    for contacts in contacts_per_tick:
+        now = set(contacts)
+        count += len(now - previous)
+        previous = now
+    return count
+
+
+def shape_error(a: FloatArray, b: FloatArray) -> float:
+    """RMS distance between two (N, 2) configurations after the best rigid alignment."""
+    a0 = a - a.mean(axis=0)
+    b0 = b - b.mean(axis=0)
+    angle = math.atan2(float(np.sum(a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0])),
+                       float(np.sum(a0[:, 0] * b0[:, 0] + a0[:, 1] * b0[:, 1])))
+    c, s = math.cos(angle), math.sin(angle)
+    rotated = a0 @ np.array([[c, s], [-s, c]])
+    return float(np.sqrt(np.mean(np.sum((rotated - b0) ** 2, axis=1))))
