@@ -1,0 +1,157 @@
+"""The world node: the lockstep clock, the bodies and the IR sensors on the Bus.
+
+``begin_tick`` publishes the tick, every live robot's ``sense`` and the
+``truth``; the world then waits for every live robot's ``cmd`` of that tick
+(``ready``); ``end_tick`` integrates to the next tick.  A robot whose agent
+sent nothing for a tick stops (v = 0, omega = 0) for that tick.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from protocol.bus import Bus
+from protocol.codec import CodecError, decode, encode
+from protocol.keys import Keys
+from protocol.messages import (
+    Cmd,
+    Contact,
+    RobotTruth,
+    RunConfig,
+    Sense,
+    TeamCommand,
+    Truth,
+    WorldMap,
+    WorldTick,
+)
+from world.arena import Arena, make_arena
+from world.physics import resolve_collisions, step_unicycle
+from world.sensors import SensorLayout, read_ir
+
+log = logging.getLogger(__name__)
+
+
+def arena_of(world_map: WorldMap) -> Arena:
+    return make_arena(world_map.bounds, world_map.circles, world_map.polygons)
+
+
+def contact_message(contact: object) -> Contact:
+    """A physics contact as a wire Contact."""
+    a = int(contact.a)  # type: ignore[attr-defined]
+    b = int(contact.b)  # type: ignore[attr-defined]
+    x, y = float(contact.x), float(contact.y)  # type: ignore[attr-defined]
+    if b >= 0:
+        return Contact(a=a, other="robot", index=b, x=x, y=y)
+    if b == -1:
+        return Contact(a=a, other="wall", index=0, x=x, y=y)
+    if b <= -1000:
+        return Contact(a=a, other="polygon", index=-1000 - b, x=x, y=y)
+    return Contact(a=a, other="circle", index=-2 - b, x=x, y=y)
+
+
+class WorldNode:
+    """Bodies, sensors and the clock of one run."""
+
+    def __init__(self, bus: Bus, keys: Keys, config: RunConfig) -> None:
+        self.bus, self.keys, self.config = bus, keys, config
+        self.arena = arena_of(config.world)
+        spec = config.sensors
+        self.layout = SensorLayout(np.asarray(spec.zeta, dtype=float), spec.sector_width,
+                                   spec.rays_per_sensor, spec.range_m, spec.noise_std_m)
+        self.ids = [r.id for r in config.robots]
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        self.radii = np.array([r.radius for r in config.robots], dtype=float)
+        self.poses = np.array([[r.x, r.y, r.phi] for r in config.robots], dtype=float)
+        self.v = np.zeros(len(self.ids))
+        self.omega = np.zeros(len(self.ids))
+        self.alive = np.ones(len(self.ids), dtype=bool)
+        self.target: tuple[float, float] = config.target
+        self.rng = np.random.default_rng([config.seed, 2]) if spec.noise_std_m > 0 else None
+        self.tick = 0
+        self.dt = config.dt
+        self.contacts: list[Contact] = []
+        self.malformed = 0
+        self.silent_ticks = 0
+        self._cmds: dict[int, Cmd] = {}
+        self._pending: list[TeamCommand] = []
+        self._subs = [
+            bus.subscribe(keys.cmd_all(), self.on_cmd),
+            bus.subscribe(keys.team_command(), self.on_command),
+        ]
+
+    @property
+    def t_s(self) -> float:
+        return self.tick * self.dt
+
+    def on_cmd(self, key: str, payload: bytes) -> None:
+        try:
+            cmd = decode(payload, Cmd)
+        except CodecError as error:
+            self.malformed += 1
+            log.warning("world: ignored a malformed cmd on %s: %s", key, error)
+            return
+        if cmd.robot in self.index and cmd.tick == self.tick:
+            self._cmds[cmd.robot] = cmd
+
+    def on_command(self, key: str, payload: bytes) -> None:
+        try:
+            self._pending.append(decode(payload, TeamCommand))
+        except CodecError as error:
+            self.malformed += 1
+            log.warning("world: ignored a malformed team command on %s: %s", key, error)
+
+    def _apply_commands(self) -> None:
+        for command in [c for c in self._pending if c.tick <= self.tick]:
+            if command.target is not None:
+                self.target = command.target
+        self._pending = [c for c in self._pending if c.tick > self.tick]
+
+    def begin_tick(self) -> None:
+        """Publish this tick: the clock, every live robot's sense, the truth."""
+        self._apply_commands()
+        self._cmds.clear()
+        t_s = self.t_s
+        ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng, self.alive)
+        self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
+        self.bus.publish(self.keys.truth(), encode(Truth(
+            tick=self.tick, t_s=t_s,
+            robots=[RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]),
+                               v=float(v), alive=bool(a))
+                    for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
+            contacts=self.contacts)))
+        for i, rid in enumerate(self.ids):
+            if self.alive[i]:
+                x, y, phi = self.poses[i]
+                self.bus.publish(self.keys.sense(rid), encode(Sense(
+                    tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
+                    phi=float(phi), ir_m=ir[i].tolist(), target=self.target)))
+
+    def ready(self) -> bool:
+        """Every live robot has sent its cmd for this tick."""
+        return all(rid in self._cmds for i, rid in enumerate(self.ids) if self.alive[i])
+
+    def end_tick(self) -> None:
+        """Integrate to the next tick with the commands received (silent robots stop)."""
+        cfg = self.config
+        for i, rid in enumerate(self.ids):
+            cmd = self._cmds.get(rid)
+            if cmd is None or not self.alive[i]:
+                self.v[i] = self.omega[i] = 0.0
+                self.silent_ticks += int(self.alive[i])
+            else:
+                self.v[i] = min(max(cmd.v, cfg.v_min), cfg.v_max)
+                self.omega[i] = min(max(cmd.omega, -cfg.omega_max), cfg.omega_max)
+        moved = step_unicycle(self.poses, self.v, self.omega, self.dt)
+        self.poses, contacts = resolve_collisions(moved, self.radii, self.arena, self.alive)
+        self.contacts = [contact_message(c) for c in contacts]
+        self.tick += 1
+
+    def set_alive(self, robot: int, alive: bool) -> None:
+        self.alive[self.index[robot]] = alive
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs = []

@@ -1,0 +1,145 @@
+"""Vectorized, stateless 2-D ray casting against segments and circles.
+
+A ray is an origin o (m) and a unit direction d; a hit is reported as the
+distance t >= 0 (m) along the ray, ``inf`` where the ray misses.
+
+Dense kernels (``ray_segment_distance``, ``ray_circle_distance``) test every
+ray against every target and return (M, S) / (M, C). Pair-wise kernels
+(``*_pairs``) test row i of the rays against row i of the targets and return
+(P,), so culled pair lists cost O(P) instead of O(M x C); reduce them per ray
+with ``np.minimum.at``. Both families share one element-wise formula, so a
+given (ray, target) pair yields bit-identical distances either way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def _segment_t(
+    ox: FloatArray,
+    oy: FloatArray,
+    dx: FloatArray,
+    dy: FloatArray,
+    seg: FloatArray,
+) -> FloatArray:
+    """Element-wise ray/segment distance; ``seg`` has x0, y0, x1, y1 in its last axis.
+
+    Solves o + t d = p0 + u (p1 - p0) for t >= 0, 0 <= u <= 1. Rays parallel
+    to a segment (including collinear ones) miss it.
+    """
+    x0, y0 = seg[..., 0], seg[..., 1]
+    ex = seg[..., 2] - x0
+    ey = seg[..., 3] - y0
+    wx = x0 - ox
+    wy = y0 - oy
+    denom = dx * ey - dy * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wx * ey - wy * ex) / denom
+        u = (wx * dy - wy * dx) / denom
+    hit = (denom != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+    return np.where(hit, t, np.inf)
+
+
+def _circle_t(
+    ox: FloatArray,
+    oy: FloatArray,
+    dx: FloatArray,
+    dy: FloatArray,
+    circ: FloatArray,
+) -> FloatArray:
+    """Element-wise first boundary hit of a unit ray with a circle (x, y, r).
+
+    0 if the origin is inside or on the circle; ``inf`` if the circle is
+    missed or lies behind the origin.
+    """
+    fx = ox - circ[..., 0]
+    fy = oy - circ[..., 1]
+    r = circ[..., 2]
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    # Near root written as c / (far root): no cancellation when the hit is close.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = c / (np.sqrt(disc) - b)
+    t = np.where((disc >= 0.0) & (b < 0.0), t, np.inf)
+    return np.where(c <= 0.0, 0.0, t)
+
+
+def _check_rays(origins: FloatArray, directions: FloatArray) -> None:
+    if origins.ndim != 2 or origins.shape[1] != 2:
+        raise ValueError(f"origins must be (M, 2), got {origins.shape}")
+    if directions.shape != origins.shape:
+        raise ValueError(f"directions must match origins {origins.shape}, got {directions.shape}")
+
+
+def ray_segment_distance(origins: FloatArray, directions: FloatArray, segments: FloatArray) -> FloatArray:
+    """Distance (m) along each of M rays to each of S segments, (M, S), inf = miss.
+
+    ``origins`` (M, 2), ``directions`` (M, 2) unit vectors, ``segments`` (S, 4)
+    rows x0, y0, x1, y1.
+    """
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    s = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    _check_rays(o, d)
+    return _segment_t(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], s[None, :, :])
+
+
+def ray_circle_distance(origins: FloatArray, directions: FloatArray, circles: FloatArray) -> FloatArray:
+    """Distance (m) along each of M rays to the first hit on each of C circles, (M, C).
+
+    0 where the origin is inside a circle, inf where missed or behind.
+    ``circles`` (C, 3) rows x, y, r; ``directions`` must be unit vectors.
+    """
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    c = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+    _check_rays(o, d)
+    return _circle_t(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], c[None, :, :])
+
+
+def ray_segment_distance_pairs(origins: FloatArray, directions: FloatArray, segments: FloatArray) -> FloatArray:
+    """Row-wise ray i vs segment i distance (m), (P,); inputs (P,2), (P,2), (P,4)."""
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    s = np.asarray(segments, dtype=np.float64)
+    _check_rays(o, d)
+    if s.shape != (o.shape[0], 4):
+        raise ValueError(f"segments must be ({o.shape[0]}, 4), got {s.shape}")
+    return _segment_t(o[:, 0], o[:, 1], d[:, 0], d[:, 1], s)
+
+
+def ray_circle_distance_pairs(origins: FloatArray, directions: FloatArray, circles: FloatArray) -> FloatArray:
+    """Row-wise ray i vs circle i first-hit distance (m), (P,); inputs (P,2), (P,2), (P,3)."""
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    c = np.asarray(circles, dtype=np.float64)
+    _check_rays(o, d)
+    if c.shape != (o.shape[0], 3):
+        raise ValueError(f"circles must be ({o.shape[0]}, 3), got {c.shape}")
+    return _circle_t(o[:, 0], o[:, 1], d[:, 0], d[:, 1], c)
+
+
+def cast(
+    origins: FloatArray,
+    directions: FloatArray,
+    segments: FloatArray,
+    circles: FloatArray,
+    max_range: float,
+) -> FloatArray:
+    """Nearest hit distance (m) per ray, (M,), clipped to ``max_range`` (= nothing hit)."""
+    if not max_range > 0.0:
+        raise ValueError(f"max_range must be > 0, got {max_range}")
+    o = np.asarray(origins, dtype=np.float64)
+    best = np.full(o.shape[0], float(max_range))
+    s = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    c = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+    if s.shape[0]:
+        best = np.minimum(best, ray_segment_distance(o, directions, s).min(axis=1))
+    if c.shape[0]:
+        best = np.minimum(best, ray_circle_distance(o, directions, c).min(axis=1))
+    return best
