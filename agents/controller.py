@@ -139,17 +139,13 @@ def decide(
     xi_heading: float, xi_velocity: float,
 ) -> Decision:
     """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick."""
-    sensed = obs.ir_m < sensors.range_m
-    masked = np.zeros_like(sensed)
-    if (p.c1_leader_masking and relation.kind in ("column", "oblique")
-            and obs.leader is not None and sensed.any()):
-        masked = leader_mask(obs, sensors, p) & sensed
-        sensed = sensed & ~masked
-    d_s = obs.ir_m[sensed]
-    zeta_s = sensors.zeta[sensed]
-    lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
-    sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
-    f_obstacles = dyn.obstacle_rate(zeta_s, lambda_s, sigma_s)
+    sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
+    masked = 0
+    if (sensed and p.c1_leader_masking and relation.kind in ("column", "oblique")
+            and obs.leader is not None):
+        leader_returns = leader_mask(obs, sensors, p)
+        kept = [s for s in sensed if not leader_returns[s]]
+        masked, sensed = len(sensed) - len(kept), kept
 
     regime: Literal["leader", "formation", "obstacle"]
     if relation.leader is None:
@@ -159,24 +155,29 @@ def decide(
     else:
         drive, regime = follower_drive(obs, relation, obs.leader, p), "formation"
 
+    f_obstacles = 0.0
+    obstructed = False
+    d_min = math.inf
+    yielding = p.c6_yielding and relation.kind in ("column", "oblique")
+    for s in sensed:
+        d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
+        lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
+        sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
+        f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
+        obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
+            yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
+        d_min = min(d_min, d_s)
+
     phi_dot = f_obstacles + drive.rate
     noise = dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
     omega = dyn.clamp(phi_dot + noise, -p.omega_max, p.omega_max)
 
     v_d = drive.speed
-    if d_s.size:
-        all_sigma = np.zeros_like(sensors.zeta)
-        all_sigma[sensed] = sigma_s
-        obstructed = dyn.in_obstacle_regime(sensors.zeta, all_sigma, sensed)
-        if (not obstructed and p.c6_yielding and relation.kind in ("column", "oblique")):
-            obstructed = dyn.direction_obstructed(drive.direction, obs.phi, sensors.zeta,
-                                                  all_sigma, sensed)
-        if obstructed:
-            v_obs = dyn.obstacle_speed(float(d_s.min()), p.t2c_obs)
-            v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
-            regime = "obstacle"
+    if obstructed:
+        v_obs = dyn.obstacle_speed(d_min, p.t2c_obs)
+        v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
+        regime = "obstacle"
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)
     v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
-    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime,
-                    int(masked.sum()))
+    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked)

@@ -167,36 +167,29 @@ def oblique_rate(phi: float, psi_v: float, k_oblique: float) -> float:
 # --- 3 obstacles (eqs. 10-13) -------------------------------------------------
 
 
-def obstacle_strength(d_s: FloatArray, beta1: float, beta2: float) -> FloatArray:
+def obstacle_strength(d_s: float, beta1: float, beta2: float) -> float:
     """lambda_obs,s = beta_1 exp(-d_s / beta_2) (eq. 12)."""
-    return beta1 * np.exp(-d_s / beta2)
+    return beta1 * math.exp(-d_s / beta2)
 
 
-def obstacle_range(d_s: FloatArray, delta_zeta: float, radius: float) -> FloatArray:
+def obstacle_range(d_s: float, delta_zeta: float, radius: float) -> float:
     """sigma_s = atan(tan(Delta_zeta/2) + R/(R + d_s)) (eq. 13): the angular reach of a force-let."""
-    return np.arctan(math.tan(delta_zeta / 2) + radius / (radius + d_s))
+    return math.atan(math.tan(delta_zeta / 2) + radius / (radius + d_s))
 
 
-def forcelet(
-    phi: float | FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
+def forcelet(phi: float, psi_s: float, lambda_s: float, sigma_s: float) -> float:
+    """f_obs,s (eq. 11): a repeller at psi_s of strength lambda_s and range sigma_s."""
+    diff = wrap(phi - psi_s)
+    return lambda_s * diff * math.exp(-(diff * diff) / (2 * sigma_s * sigma_s))
+
+
+def forcelet_field(
+    phi: FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
 ) -> FloatArray:
-    """f_obs,s (eq. 11): a repeller at psi_s of strength lambda_s and range sigma_s.
-
-    ``phi`` may be an array (sampling the field over headings, Fig. 7); the
-    difference phi - psi_s is wrapped.
-    """
-    diff = np.remainder(np.asarray(phi)[..., None] - psi_s + np.pi, 2 * np.pi) - np.pi
-    result: FloatArray = np.sum(
-        lambda_s * diff * np.exp(-(diff**2) / (2 * sigma_s**2)), axis=-1
-    )
+    """Sum of eq. 11's force-lets sampled over headings ``phi`` (Fig. 7's plots)."""
+    diff = np.remainder(phi[:, None] - psi_s[None, :] + np.pi, 2 * np.pi) - np.pi
+    result: FloatArray = np.sum(lambda_s * diff * np.exp(-(diff**2) / (2 * sigma_s**2)), axis=1)
     return result
-
-
-def obstacle_rate(
-    zeta: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
-) -> float:
-    """Sum of force-lets at the current heading (eq. 10), with phi - psi_s = -zeta_s."""
-    return float(np.sum(lambda_s * -zeta * np.exp(-(zeta**2) / (2 * sigma_s**2))))
 
 
 def heading_noise(q: float, dt: float, xi: float) -> float:
@@ -220,21 +213,14 @@ def target_speed(d_tar: float, v_cruise: float, t2c_tar: float) -> float:
 # --- 4 path velocity (eqs. 15-18) ---------------------------------------------
 
 
-def in_obstacle_regime(
-    zeta: FloatArray, sigma_s: FloatArray, sensed: NDArray[np.bool_]
-) -> bool:
-    """gamma_obs of eq. 15: the heading lies within sigma_s of a sensed obstruction."""
-    return bool(np.any(sensed & (np.abs(zeta) < sigma_s)))
+def in_obstacle_regime(zeta_s: float, sigma_s: float) -> bool:
+    """gamma_obs of eq. 15 for one sensed obstruction: the heading lies within its range."""
+    return abs(zeta_s) < sigma_s
 
 
-def direction_obstructed(
-    psi_formation: float, phi: float, zeta: FloatArray, sigma_s: FloatArray,
-    sensed: NDArray[np.bool_],
-) -> bool:
-    """Correction C6: the formation attractor's direction lies within sigma_s of a sensed obstruction."""
-    psi_s = phi + zeta
-    diff = np.abs(np.remainder(psi_formation - psi_s + np.pi, 2 * np.pi) - np.pi)
-    return bool(np.any(sensed & (diff < sigma_s)))
+def direction_obstructed(psi_formation: float, psi_s: float, sigma_s: float) -> bool:
+    """Correction C6: the formation attractor's direction lies within sigma_s of an obstruction."""
+    return abs(wrap(psi_formation - psi_s)) < sigma_s
 
 
 def obstacle_speed(d_min: float, t2c_obs: float) -> float:

@@ -20,7 +20,9 @@ def leader(robot: int) -> Relation:
 
 
 def line(robot: int, of: int, d: float, side: int = 1) -> Relation:
-    return Relation(robot=robot, leader=of, kind="line", d=d, side=side)
+    if side not in (-1, 1):
+        raise ValueError(f"a line relation's side must be +1 (leader's left) or -1 (right), got {side}")
+    return Relation(robot=robot, leader=of, kind="line", d=d, side=1 if side > 0 else -1)
 
 
 def column(robot: int, of: int, d: float) -> Relation:
@@ -152,7 +154,7 @@ def validate_team(relations: Sequence[Relation], radii: dict[int, float]) -> Non
         if r.kind == "oblique":
             virtual_gap(r.d, r.theta, radii[r.robot], radii[r.leader])
         seen = {r.robot}
-        up = r.leader
+        up: int | None = r.leader
         while up is not None:
             if up in seen:
                 raise ValueError(f"robot {r.robot}'s chain of leaders loops through {up}")

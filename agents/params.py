@@ -51,7 +51,7 @@ class Params:
     v_min: float = _p(0.0, "v_min", "m/s", "smallest path velocity (negative allows reversing)")
     omega_max: float = _p(2.0, "omega_max", "rad/s", "largest turn rate")
     arrive_radius: float = _p(0.1, "r_arrive", "m", "team leader stops within this of the target")
-    mask_tolerance: float = _p(0.03, "epsilon_mask", "m", "C1: a return within this of the leader's predicted hit is the leader")
+    mask_tolerance: float = _p(0.03, "epsilon_mask", "m", "C1: tolerance of the predicted hit on the leader")
     c1_leader_masking: bool = _p(True, "C1", "", "column/oblique follower ignores IR returns explained by its leader")
     c2_obstacle_speed_cap: bool = _p(True, "C2", "", "obstacle speed is a cap: min(v_formation, d_min/T_2c,obs)")
     c3_line_along_track: bool = _p(True, "C3", "", "line speed v_j + a/T_2c,line with a the along-track lag")
@@ -59,7 +59,7 @@ class Params:
     c5_continuous_column_speed: bool = _p(True, "C5", "", "eq. 17 as one continuous branch")
     c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
     c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
-    give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this fraction of D")
+    give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
 
     def __post_init__(self) -> None:
         for name in ("dt", "k_line", "mu", "k_col", "k_oblique", "beta2", "c_v", "t2c",
@@ -82,7 +82,7 @@ class Params:
         unknown = sorted(set(overrides) - known)
         if unknown:
             raise KeyError(unknown[0])
-        return replace(self, **overrides)
+        return replace(self, **overrides)  # type: ignore[arg-type]
 
     def as_dict(self) -> dict[str, float | bool]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -91,8 +91,12 @@ class Params:
 def parameter_table() -> list[tuple[str, str, str, str, str]]:
     """(name, paper symbol, unit, default, meaning) for every parameter: the README's table."""
     defaults = Params()
+
+    def shown(value: float | bool) -> str:
+        return str(value).lower() if isinstance(value, bool) else f"{value:.6g}"
+
     return [
-        (f.name, f.metadata["symbol"], f.metadata["unit"], repr(getattr(defaults, f.name)),
+        (f.name, f.metadata["symbol"], f.metadata["unit"], shown(getattr(defaults, f.name)),
          f.metadata["doc"])
         for f in fields(Params)
     ]

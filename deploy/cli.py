@@ -52,7 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
-    sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
+    params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
+    params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
     return parser
 
 
@@ -94,8 +95,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:24} {load_scenario(name).description}")
             return 0
         if args.command == "params":
+            if args.markdown:
+                print("| name | symbol | unit | default | meaning |\n|---|---|---|---|---|")
             for name, symbol, unit, default, doc in parameter_table():
-                print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
+                if args.markdown:
+                    print(f"| `{name}` | {symbol} | {unit} | {default} | {doc} |")
+                else:
+                    print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
     except ScenarioError as error:
         print(f"formations: {error}", file=sys.stderr)

@@ -258,6 +258,10 @@ def _relations(
     w: _Where, where: str, phase: dict[str, Any], count: int, radius: float
 ) -> tuple[str, tuple[Relation, ...]] | None:
     d = float(phase.get("d", 0.5))
+    if d < 0:
+        raise w.error(f"{where}.d", f"the desired gap must be >= 0 m, got {d}")
+    if phase.get("side", 1) not in (-1, 1):
+        raise w.error(f"{where}.side", f"must be 1 (left) or -1 (right), got {phase['side']}")
     if "relations" in phase:
         rels = []
         for k, table in enumerate(phase["relations"]):
@@ -266,10 +270,18 @@ def _relations(
             if kind not in (None, "line", "column", "oblique"):
                 raise w.error(f"{where}.relations[{k}].kind", f"unknown kind {kind!r}",
                               suggest(str(kind), ("line", "column", "oblique")))
+            side = table.get("side", 1)
+            if side not in (-1, 1):
+                raise w.error(f"{where}.relations[{k}].side", f"must be 1 (left) or -1 (right), got {side}")
+            gap = float(table.get("d", d))
+            if gap < 0:
+                raise w.error(f"{where}.relations[{k}].d", f"the desired gap must be >= 0 m, got {gap}")
+            if (kind is None) != (table.get("leader") is None):
+                raise w.error(f"{where}.relations[{k}]", "a follower needs both `leader` and `kind`; "
+                              "the team leader has neither")
             rels.append(Relation(
-                robot=table["robot"], leader=table.get("leader"), kind=kind,
-                d=float(table.get("d", d)), theta=math.radians(float(table.get("theta_deg", 0.0))),
-                side=table.get("side", 1)))
+                robot=table["robot"], leader=table.get("leader"), kind=kind, d=gap,
+                theta=math.radians(float(table.get("theta_deg", 0.0))), side=side))
         return str(phase.get("formation", "custom")), tuple(sorted(rels, key=lambda r: r.robot))
     if "formation" not in phase:
         return None

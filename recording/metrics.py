@@ -145,7 +145,9 @@ def reference_errors(
 def measure_phases(
     phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float
 ) -> list[PhaseResult]:
+    """Measures of every phase that starts before the trajectory ends."""
     phibar = reference_headings(poses[:, :, 2], dt)
+    phases = [spec for spec in phases if spec.start_tick < len(poses)]
     results = []
     for k, spec in enumerate(phases):
         end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)

@@ -1,0 +1,121 @@
+"""Corrections C1-C7 (design.md 5.1): the literal form fails as stated, the corrected converges.
+
+Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
+(every correction off); "corrected" the defaults; "without" the defaults with
+only the correction under test off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.controller import LeaderState, Observation, SensorModel, decide
+from agents.params import Params
+from agents.sensing import ray_offsets
+from protocol.messages import Relation, SensorSpec
+from tests.conftest import run_case
+
+
+def _gap(poses: np.ndarray, i: int, j: int, radius: float = 0.1) -> np.ndarray:
+    result: np.ndarray = np.hypot(*(poses[:, i, :2] - poses[:, j, :2]).T) - 2 * radius
+    return result
+
+
+def test_c1_leader_masking() -> None:
+    literal = run_case("c1-column-pair", paper_literal=True)
+    # the follower sits in the obstacle regime: the gap settles at v_j * T2c_obs = 0.2 * 2
+    assert not literal.phase()["converged"]
+    assert abs(_gap(literal.poses, 0, 1)[-400:].mean() - 0.40) < 0.03
+    masked = run_case("c1-column-pair", paper_literal=True, c1_leader_masking=True)
+    assert masked.phase()["converged"]
+    corrected = run_case("c1-column-pair")
+    assert corrected.phase()["on_time"]
+    assert abs(_gap(corrected.poses, 0, 1)[-400:].mean() - 0.50) < 0.02
+
+
+def _sensors() -> SensorModel:
+    spec = SensorSpec(zeta=list(np.linspace(-math.pi / 2, math.pi / 2, 11)),
+                      sector_width=math.pi / 10, rays_per_sensor=5, range_m=0.8)
+    return SensorModel(np.asarray(spec.zeta), spec.sector_width, spec.range_m, ray_offsets(spec))
+
+
+def test_c2_obstacle_speed_is_a_cap() -> None:
+    # a column follower at its gap (0.5 m) behind a leader driving at 0.1 m/s:
+    # formation speed 0.1 m/s; an obstruction 0.6 m straight ahead
+    sensors = _sensors()
+    ir = np.full(11, 0.8)
+    ir[5] = 0.6
+    leader = LeaderState(x=0.7, y=0.0, phi=0.0, v=0.1, radius=0.1)
+    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.0, radius=0.1, ir_m=ir, target=None,
+                      leader=leader)
+    relation = Relation(robot=1, leader=0, kind="column", d=0.5)
+    literal = decide(obs, relation, sensors, Params().paper_literal(), 0.0, 0.0)
+    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    assert literal.regime == corrected.regime == "obstacle"
+    # eq. 16 as an attractor: toward the wall at 0.6 / 2 = 0.3 m/s
+    assert math.isclose(literal.v_d, 0.6 / 2.0)
+    assert math.isclose(literal.v_d, 0.3) and literal.v_d > 0.1  # faster than the formation
+    assert math.isclose(corrected.v_d, 0.1)  # min(v_formation, d_min / T2c_obs)
+
+
+def test_c3_line_along_track_feedback() -> None:
+    literal = run_case("c3-line-lag", paper_literal=True)
+    assert not literal.phase()["converged"]
+    without = run_case("c3-line-lag", c3_line_along_track=False)
+    assert not without.phase()["converged"]
+    assert without.phase()["final_error_m"] > 0.5  # the lag never closes
+    corrected = run_case("c3-line-lag")
+    assert corrected.phase()["on_time"]
+
+
+def test_c4_line_side() -> None:
+    literal = run_case("c4-line-right", paper_literal=True)
+    without = run_case("c4-line-right", c4_line_side=False)
+    for run in (literal, without):
+        assert not run.phase()["converged"]
+        assert run.phase()["final_error_m"] > 2.0  # the follower flies off
+    corrected = run_case("c4-line-right")
+    assert corrected.phase()["on_time"]
+    assert corrected.phase()["final_error_m"] < 0.07
+
+
+def _v_d_jumps(run: object, robot: int = 1, from_s: float = 10.0) -> int:
+    diags = [d for d in run.diags if d.robot == robot and d.t_s >= from_s]  # type: ignore[attr-defined]
+    v_d = np.array([d.v_d for d in diags])
+    return int(np.sum(np.abs(np.diff(v_d)) > 0.2))
+
+
+def test_c5_continuous_column_speed() -> None:
+    literal = run_case("c5-oblique-pair", paper_literal=True)
+    without = run_case("c5-oblique-pair", c5_continuous_column_speed=False)
+    corrected = run_case("c5-oblique-pair")
+    # 50 s of steady state: the literal branch flips v_d by 2 v_j many times
+    assert _v_d_jumps(literal) >= 20
+    assert _v_d_jumps(without) >= 20
+    assert _v_d_jumps(corrected) == 0
+    assert corrected.phase()["on_time"]
+
+
+def test_c6_yielding() -> None:
+    literal = run_case("c6-wedge", paper_literal=True)
+    without = run_case("c6-wedge", c6_yielding=False)
+    for run in (literal, without):
+        assert not run.phase()["converged"], run.phase()
+    corrected = run_case("c6-wedge")
+    assert corrected.phase()["on_time"]
+    assert corrected.summary["collisions"] == 0
+
+
+def test_c7_give_way_lets_fig9_switch_to_column() -> None:
+    without = run_case("fig9-diamond-column", c7_give_way=False)
+    assert not without.summary["phases"][2]["converged"]
+    corrected = run_case("fig9-diamond-column")
+    assert corrected.summary["phases"][2]["on_time"]
+
+
+def test_paper_literal_fails_every_paper_scenario_somewhere() -> None:
+    for name in ("fig9-diamond-column", "fig6-line", "fig12-hexagon"):
+        literal = run_case(name, paper_literal=True)
+        assert not literal.summary["converged"], name
