@@ -66,15 +66,24 @@ class Decision:
     v_d: float
     regime: Literal["leader", "formation", "obstacle"]
     masked: int
+    attractors: tuple[tuple[float, float], ...] = ()
+    """(strength, direction) of each -strength * sin(phi - direction) term of the formation field."""
+    forcelets: tuple[tuple[float, float, float], ...] = ()
+    """(psi_s, lambda_s, sigma_s) of each force-let (eq. 11) acting this tick."""
 
 
 @dataclass(frozen=True)
 class FormationDrive:
-    """The formation (or target) contribution: phi-dot, its attractor direction, v_formation."""
+    """The formation (or target) contribution: phi-dot, its attractor direction, v_formation.
+
+    ``attractors`` lists the field's terms as (strength, direction), each
+    contributing -strength * sin(phi - direction): what diagnostics sample over phi.
+    """
 
     rate: float
     direction: float
     speed: float
+    attractors: tuple[tuple[float, float], ...] = ()
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
@@ -89,6 +98,7 @@ def target_drive(obs: Observation, p: Params) -> FormationDrive:
         dyn.target_rate(obs.phi, psi_tar, p.lambda_tar),
         psi_tar,
         dyn.target_speed(d_tar, p.v_cruise, p.t2c_tar),
+        ((p.lambda_tar, psi_tar),),
     )
 
 
@@ -97,12 +107,18 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
     if relation.kind == "line":
         psi_ij = dyn.bearing(obs.x, obs.y, j.x, j.y)
         d_ij = dyn.gap(obs.x, obs.y, j.x, j.y, obs.radius, j.radius)
-        rate = dyn.line_rate(obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line,
-                             p.delta_psi, p.mu, p.c4_line_side)
+        psi_d = dyn.line_desired_direction(psi_ij, relation.side)
+        psi_approach, psi_divert = dyn.line_attractor_directions(
+            psi_d, p.delta_psi, relation.side, p.c4_line_side)
+        k_app = dyn.approach_strength(d_ij, relation.d, p.mu)
+        rate = (dyn.approach_rate(obs.phi, psi_approach, p.k_line, k_app)
+                + dyn.divert_rate(obs.phi, psi_divert, p.k_line, 1.0 - k_app))
         direction = dyn.line_resultant_attractor(psi_ij, d_ij, relation.d, relation.side,
                                                  p.delta_psi, p.mu, p.c4_line_side)
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
+        attractors: tuple[tuple[float, float], ...] = (
+            (p.k_line * k_app, psi_approach), (p.k_line * (1.0 - k_app), psi_divert))
     else:
         if relation.kind == "oblique":
             tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,
@@ -114,13 +130,15 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
         if p.c7_give_way:
             lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
-                return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0)
+                return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0,
+                                      ((gain, j.phi),))
         direction = dyn.bearing(obs.x, obs.y, tx, ty)
         rate = (dyn.oblique_rate if relation.kind == "oblique" else dyn.column_rate)(
             obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
         speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
-    return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max))
+        attractors = ((gain, direction),)
+    return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 
 
 def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np.bool_]:
@@ -156,6 +174,7 @@ def decide(
         drive, regime = follower_drive(obs, relation, obs.leader, p), "formation"
 
     f_obstacles = 0.0
+    forcelets = []
     obstructed = False
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
@@ -164,6 +183,7 @@ def decide(
         lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
+        forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
         obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
             yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
         d_min = min(d_min, d_s)
@@ -180,4 +200,5 @@ def decide(
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)
     v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
-    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked)
+    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked,
+                    drive.attractors, tuple(forcelets))

@@ -16,12 +16,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.controller import LeaderState, Observation, SensorModel, decide
+from agents.field import heading_field, phi_grid
 from agents.params import Params
 from agents.sensing import ray_offsets
 from protocol.bus import Bus, Subscription
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Cmd, Diag, Relation, RunConfig, Sense, State, TeamCommand
+from protocol.messages import (
+    FIELD_SAMPLES,
+    Cmd,
+    Diag,
+    Relation,
+    RunConfig,
+    Sense,
+    State,
+    TeamCommand,
+)
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +67,7 @@ class AgentNode:
         self.relation = next(r for r in config.relations if r.robot == robot_id)
         self.v = 0.0
         self.stats = LinkStats()
+        self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
         self._leader_states: dict[int, State] = {}
         self._leader_subs: dict[int, Subscription] = {}
@@ -171,13 +182,19 @@ class AgentNode:
         self.bus.publish(self.keys.cmd(self.id), encode(Cmd(
             tick=sense.tick, robot=self.id, v=decision.v_next, omega=decision.omega)))
         if self.diagnostics:
+            compute_us = (time.perf_counter() - started) * 1e6
+            f_obstacles, f_formation = heading_field(decision, self._phi_grid)
             self.bus.publish(self.keys.diag(self.id), encode(Diag(
                 tick=sense.tick, t_s=sense.t_s, robot=self.id, regime=decision.regime,
-                leader=self.relation.leader, f_obstacles=decision.f_obstacles,
-                f_formation=decision.f_formation, phi_dot=decision.phi_dot, v_d=decision.v_d,
-                compute_us=(time.perf_counter() - started) * 1e6,
+                leader=self.relation.leader, phi=sense.phi, v=obs.v,
+                f_obstacles=decision.f_obstacles, f_formation=decision.f_formation,
+                phi_dot=decision.phi_dot, omega=decision.omega, v_d=decision.v_d,
+                masked=decision.masked, compute_us=compute_us,
                 received=self.stats.received, stale=self.stats.stale,
-                malformed=self.stats.malformed)))
+                malformed=self.stats.malformed,
+                field_obstacles=np.round(f_obstacles, 4).tolist(),
+                field_formation=np.round(f_formation, 4).tolist(),
+                field_total=np.round(f_obstacles + f_formation, 4).tolist())))
 
     def close(self) -> None:
         for sub in self._subs + list(self._leader_subs.values()):

@@ -6,13 +6,16 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import replace
+from pathlib import Path
 
 from agents.params import Params, parameter_table
-from deploy.inprocess import run_inprocess
-from deploy.runconfig import phase_specs, scenario_params
+from deploy.report import report
+from deploy.runconfig import scenario_params
+from deploy.runner import progress_printer, run_scenario
 from deploy.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, paper_scenarios
-from deploy.summary import render_text, summarize
+from deploy.summary import render_text
+from recording.reader import RecordingError
 
 
 def _override(text: str) -> tuple[str, float | bool]:
@@ -48,8 +51,23 @@ def _parser() -> argparse.ArgumentParser:
                      help="turn the corrections C1-C6 off: the equations exactly as written")
     run.add_argument("--set", type=_override, action="append", default=[], metavar="NAME=VALUE",
                      help="override a parameter (see `formations params`); repeatable")
+    run.add_argument("--out", type=Path, metavar="RUN.mcap",
+                     help="where to record (default: runs/<scenario>-<time>.mcap)")
+    run.add_argument("--no-record", action="store_true", help="measure only, write no MCAP")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    rep = sub.add_parser("report", help="the measures of a recorded run, from the MCAP alone",
+                         description="Recompute a run's measures from its recording (also a "
+                                     "recording cut off by a crash).")
+    rep.add_argument("recording", type=Path, metavar="RUN.mcap")
+    rep.add_argument("--json", action="store_true", help="one JSON object, as `run --json`")
+
+    ren = sub.add_parser("render", help="pictures of a recorded run in the paper's style",
+                         description="Snapshot panels (Fig. 6), heading-dynamics plots (Fig. 7) "
+                                     "and the formation error over time, as PNG files.")
+    ren.add_argument("recording", type=Path, metavar="RUN.mcap")
+    ren.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: next to the file)")
 
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
@@ -60,7 +78,6 @@ def _parser() -> argparse.ArgumentParser:
 def _run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.seed is not None or args.duration is not None:
-        from dataclasses import replace
         scenario = replace(scenario, seed=args.seed if args.seed is not None else scenario.seed,
                            duration_s=args.duration or scenario.duration_s)
     try:
@@ -68,20 +85,30 @@ def _run(args: argparse.Namespace) -> int:
     except KeyError as error:
         known = ", ".join(Params().as_dict())
         raise ScenarioError(f"--set: unknown parameter {error.args[0]!r} (known: {known})") from None
-
-    def progress(tick: int, total: int) -> None:
+    try:
+        result = run_scenario(scenario, params, mode=args.mode, out=args.out,
+                              record=not args.no_record, paper_literal=args.paper_literal,
+                              progress=progress_printer(scenario, args.quiet))
+    finally:
         if not args.quiet:
-            print(f"\r  t = {tick * scenario.dt:7.1f} / {scenario.duration_s:.0f} s",
-                  end="", file=sys.stderr, flush=True)
-
-    output = run_inprocess(scenario, params, progress=progress)
-    if not args.quiet:
-        print("\r" + " " * 40 + "\r", end="", file=sys.stderr)
-    summary: dict[str, Any] = summarize(
-        output.truth, phase_specs(scenario), [r.radius for r in scenario.robots], scenario.dt,
-        scenario=scenario.name, mode=args.mode, seed=scenario.seed,
-        paper_literal=args.paper_literal, wall_s=round(output.wall_s, 4))
+            print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+    summary = result.summary
     print(json.dumps(summary) if args.json else render_text(summary))
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    summary = report(args.recording)
+    print(json.dumps(summary) if args.json else render_text(summary))
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from recording.render import render
+
+    out = args.out or args.recording.with_suffix("")
+    for path in render(args.recording, out):
+        print(path)
     return 0
 
 
@@ -90,6 +117,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "report":
+            return _report(args)
+        if args.command == "render":
+            return _render(args)
         if args.command == "scenarios":
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")
@@ -103,9 +134,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
-    except ScenarioError as error:
+    except (ScenarioError, RecordingError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `formations run --json | head`
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("\nformations: interrupted; the recording was finished and is readable",
+              file=sys.stderr)
+        return 130
     return 1
 
 

@@ -7,17 +7,20 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from recording.metrics import PhaseSpec, count_collisions, measure_phases, min_separation
-from recording.truth_log import TruthLog
 
 
 def summarize(
-    truth: TruthLog, phases: Sequence[PhaseSpec], radii: Sequence[float], dt: float,
-    **header: Any,
+    poses: NDArray[np.float64], contacts: Sequence[Sequence[tuple[int, str, int]]],
+    phases: Sequence[PhaseSpec], radii: Sequence[float], dt: float, **header: Any,
 ) -> dict[str, Any]:
-    """The JSON summary: header fields, then collisions, separation and per-phase measures."""
-    poses = truth.poses()
+    """The JSON summary: header fields, then collisions, separation and per-phase measures.
+
+    ``poses`` (T, N, 3) and ``contacts`` per tick come from the truth stream,
+    live or recorded, so a run and its report give the same figures.
+    """
     r = np.asarray(radii, dtype=float)
     separation = min_separation(poses, r)
     results = measure_phases(phases, poses, r, dt)
@@ -25,7 +28,7 @@ def summarize(
         **header,
         "ticks": len(poses) - 1,
         "sim_s": round((len(poses) - 1) * dt, 9),
-        "collisions": count_collisions(truth.contacts()),
+        "collisions": count_collisions(contacts),
         "min_separation_m": None if math.isinf(separation) else round(separation, 6),
         "converged": all(p.converged and p.on_time for p in results),
         "phases": [p.as_dict() for p in results],

@@ -86,22 +86,38 @@ class Cmd(Message, frozen=True, kw_only=True, tag="cmd"):
     omega: Finite
 
 
+FIELD_SAMPLES = 36
+"""Diag's heading fields are sampled at phi_k = -pi + 2 pi k / FIELD_SAMPLES."""
+
+
 class Diag(Message, frozen=True, kw_only=True, tag="diag"):
-    """``robot/<id>/diag``: what the agent computed this tick, for observers."""
+    """``robot/<id>/diag``: what the agent computed this tick, for observers.
+
+    ``field_*`` sample phi-dot's contributions over headings (``FIELD_SAMPLES``
+    points from -pi): the obstacles' force-lets, the formation (or target)
+    attractors, and their sum, as the paper's Fig. 7 plots them.
+    """
 
     tick: Tick
     t_s: NonNegative
     robot: RobotId
     regime: Literal["leader", "formation", "obstacle"]
     leader: RobotId | None
+    phi: Finite
+    v: Finite
     f_obstacles: Finite
     f_formation: Finite
     phi_dot: Finite
+    omega: Finite
     v_d: Finite
+    masked: int
     compute_us: NonNegative
     received: int = 0
     stale: int = 0
     malformed: int = 0
+    field_obstacles: list[Finite] = []
+    field_formation: list[Finite] = []
+    field_total: list[Finite] = []
 
 
 # --- observers ---------------------------------------------------------------
@@ -211,7 +227,7 @@ class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
     v_max: Positive
     v_min: Finite
     omega_max: Positive
-    params: dict[str, float | bool] = {}
+    params: dict[str, Finite | bool] = {}
 
 
 AnyMessage = (

@@ -56,8 +56,8 @@ def run_case(
                       lambda key, payload: diags.append(decode(payload, Diag)))
 
     output = run_inprocess(scenario, params, attach=attach)
-    summary = summarize(output.truth, phase_specs(scenario), [r.radius for r in scenario.robots],
-                        scenario.dt, scenario=scenario.name, mode="inprocess",
+    summary = summarize(output.truth.poses(), output.truth.contacts(), phase_specs(scenario),
+                        [r.radius for r in scenario.robots], scenario.dt, scenario=scenario.name, mode="inprocess",
                         seed=scenario.seed, wall_s=output.wall_s)
     return CaseRun(scenario, summary, output.truth.poses(), diags)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +20,45 @@ def _signed_area(vertices: NDArray[np.float64]) -> float:
     """Shoelace signed area (m^2), positive for counter-clockwise vertices."""
     x, y = vertices[:, 0], vertices[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+class ArenaTables(NamedTuple):
+    """Per-arena constants for the small-team kernels, contiguous and read-only.
+
+    Values are copies of ``Arena`` columns, so kernels using them compute
+    bit-identical results to kernels indexing the original arrays.
+    """
+
+    circle_x: NDArray[np.float64]  # (C,)
+    circle_y: NDArray[np.float64]
+    circle_r: NDArray[np.float64]
+    bound_x: NDArray[np.float64]  # (P,) polygon bounding circles
+    bound_y: NDArray[np.float64]
+    bound_r: NDArray[np.float64]
+    static_x: NDArray[np.float64]  # (C + P,) circles, then polygon bounding circles
+    static_y: NDArray[np.float64]
+    static_r: NDArray[np.float64]
+    edge_polygon: NDArray[np.int64]  # (S - N_WALLS,) owning polygon of each edge
+    wall_line: NDArray[np.float64]  # (4,) xmin, ymin, xmax, ymax: left, bottom, right, top wall lines
+    segment_cols: NDArray[np.float64]  # (4, S) rows x0, y0, ex = x1 - x0, ey = y1 - y0
+    circle_cols: NDArray[np.float64]  # (3, C) rows x, y, r
+    bound_cols: NDArray[np.float64]  # (3, P) the same for polygon bounding circles
+
+
+def _tables(
+    circles: NDArray[np.float64],
+    bounds: NDArray[np.float64],
+    segments: NDArray[np.float64],
+    owner: NDArray[np.int64],
+    walls: NDArray[np.float64],
+) -> ArenaTables:
+    static = np.vstack([circles, bounds])
+    seg = np.stack([segments[:, 0], segments[:, 1], segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]])
+    circ, bnd = circles.T, bounds.T
+    cols = [np.ascontiguousarray(a) for a in (*circles.T, *bounds.T, *static.T, owner[N_WALLS:], walls, seg, circ, bnd)]
+    for a in cols:
+        a.setflags(write=False)
+    return ArenaTables(*cols)
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +86,7 @@ class Arena:
     polygon_bounds: NDArray[np.float64] = field(init=False, repr=False)
     polygon_edge_start: NDArray[np.int64] = field(init=False, repr=False)
     polygon_edge_count: NDArray[np.int64] = field(init=False, repr=False)
+    tables: ArenaTables = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         xmin, ymin, xmax, ymax = (float(b) for b in self.bounds)
@@ -103,6 +144,7 @@ class Arena:
         object.__setattr__(self, "polygon_bounds", pb)
         object.__setattr__(self, "polygon_edge_start", starts)
         object.__setattr__(self, "polygon_edge_count", counts)
+        object.__setattr__(self, "tables", _tables(circles, pb, segments, owner, np.array([xmin, ymin, xmax, ymax])))
 
     @property
     def max_circle_radius(self) -> float:

@@ -113,6 +113,8 @@ class WorldNode:
         self._apply_commands()
         self._cmds.clear()
         t_s = self.t_s
+        if self.tick == 0:
+            self.bus.publish(self.keys.world_map(), encode(self.config.world))
         ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng, self.alive)
         self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
         self.bus.publish(self.keys.truth(), encode(Truth(

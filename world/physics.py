@@ -27,6 +27,11 @@ CONTACT_TOL = 1e-6
 #: Bodies are pushed this far (m) beyond exact touching, so rounding never overlaps.
 _SKIN = 1e-12
 _TINY = 1e-12
+#: ``method="auto"`` first tries the no-contact shortcut (``_clear``) up to this many active robots.
+SMALL_TEAM = 48
+#: Extra slack (m) on the polygon bounding-circle test of ``_clear``; pairs
+#: within it get the exact polygon geometry, so it only needs to exceed rounding.
+_BOUND_SLACK = 1e-6
 
 
 def wrap(angle: FloatArray | float) -> FloatArray:
@@ -269,7 +274,9 @@ def resolve_collisions(
     within ``CONTACT_TOL`` at the end, once each, sorted by (a, b code); the
     point is on the touched body's surface (robot pairs: mid-gap point).
     ``method`` selects all-pairs ("dense") or k-d-tree ("culled") candidates;
-    both give the same result.
+    both give the same result. "auto" picks one by size and, for small teams,
+    first returns early when nothing is within ``CONTACT_TOL`` of touching
+    (same result, far cheaper).
     """
     p = np.array(poses, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -296,6 +303,8 @@ def resolve_collisions(
         raise ValueError("a robot is too large to fit between the walls")
     q = p[idx, :2].copy()
     n = q.shape[0]
+    if method == "auto" and n <= SMALL_TEAM and _clear(q, r, arena):
+        return p, []  # nothing overlaps or touches: the general path would not move anything
     if method == "auto":
         n_t = arena.circles.shape[0] + arena.polygon_bounds.shape[0]
         method = "dense" if n <= 48 and n * (n + n_t) <= 20_000 else "culled"
@@ -321,6 +330,45 @@ def resolve_collisions(
     touched = [_union(x, y) for x, y in zip(touched_in, _touching(q, r, arena, cand, CONTACT_TOL), strict=True)]
     contacts = _contacts(q, r, arena, touched[0], touched[1], touched[2])
     return p, [Contact(int(idx[a]), int(idx[b]) if b >= 0 else b, x, y) for a, b, x, y in contacts]
+
+
+def _clear(q: FloatArray, r: FloatArray, arena: Arena) -> bool:
+    """True if no body is within ``CONTACT_TOL`` of touching and no wall clamp applies.
+
+    Then ``resolve_collisions`` would neither move anything nor report a
+    contact. Every test is a strict "all clear" comparison on the same
+    expressions as ``_touching`` / ``_contacts`` / ``_push_statics``, so NaN
+    or borderline cases fall through to the general path (False).
+    """
+    x, y = q[:, 0], q[:, 1]
+    xmin, ymin, xmax, ymax = arena.bounds
+    # walls: clamp is a no-op and every gap is beyond contact tolerance
+    gap = r + CONTACT_TOL
+    for c, lo, hi in ((x, xmin, xmax), (y, ymin, ymax)):
+        if not ((c >= lo + r + _SKIN).all() and (c <= hi - r - _SKIN).all()):
+            return False
+        if not ((c - lo > gap).all() and (hi - c > gap).all()):
+            return False
+    if x.shape[0] > 1:
+        d = np.hypot(x[None, :] - x[:, None], y[None, :] - y[:, None])
+        np.fill_diagonal(d, np.inf)
+        if not (d > r[:, None] + r[None, :] + CONTACT_TOL).all():
+            return False
+    tab = arena.tables
+    if tab.circle_x.shape[0]:
+        d = np.hypot(x[:, None] - tab.circle_x, y[:, None] - tab.circle_y)
+        if not (d > r[:, None] + tab.circle_r + CONTACT_TOL).all():
+            return False
+    if tab.bound_x.shape[0]:
+        d = np.hypot(x[:, None] - tab.bound_x, y[:, None] - tab.bound_y)
+        near = ~(d > r[:, None] + tab.bound_r + (CONTACT_TOL + _BOUND_SLACK))
+        if near.any():
+            pi, pk = np.nonzero(near)
+            pi, pk = pi.astype(np.int64), pk.astype(np.int64)
+            g = _polygon_geometry(q, pi, pk, arena)
+            if not ((~g.inside) & (g.dist > r[pi] + CONTACT_TOL)).all():
+                return False
+    return True
 
 
 Pairs = tuple[IntArray, IntArray]

@@ -32,15 +32,31 @@ def _segment_t(
     to a segment (including collinear ones) miss it.
     """
     x0, y0 = seg[..., 0], seg[..., 1]
-    ex = seg[..., 2] - x0
-    ey = seg[..., 3] - y0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _segment_cols(ox, oy, dx, dy, x0, y0, seg[..., 2] - x0, seg[..., 3] - y0)
+
+
+def _segment_cols(
+    ox: FloatArray,
+    oy: FloatArray,
+    dx: FloatArray,
+    dy: FloatArray,
+    x0: FloatArray,
+    y0: FloatArray,
+    ex: FloatArray,
+    ey: FloatArray,
+) -> FloatArray:
+    """``_segment_t`` with the segment given as start (x0, y0) and edge vector (ex, ey).
+
+    Call under ``np.errstate(divide="ignore", invalid="ignore")``.
+    """
     wx = x0 - ox
     wy = y0 - oy
     denom = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (wx * ey - wy * ex) / denom
-        u = (wx * dy - wy * dx) / denom
-    hit = (denom != 0.0) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+    t = (wx * ey - wy * ex) / denom
+    u = (wx * dy - wy * dx) / denom
+    # denom == 0 (parallel) makes u +-inf or nan, which fails the u tests below.
+    hit = (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
     return np.where(hit, t, np.inf)
 
 
@@ -56,15 +72,31 @@ def _circle_t(
     0 if the origin is inside or on the circle; ``inf`` if the circle is
     missed or lies behind the origin.
     """
-    fx = ox - circ[..., 0]
-    fy = oy - circ[..., 1]
     r = circ[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _circle_cols(ox, oy, dx, dy, circ[..., 0], circ[..., 1], r * r)
+
+
+def _circle_cols(
+    ox: FloatArray,
+    oy: FloatArray,
+    dx: FloatArray,
+    dy: FloatArray,
+    cx: FloatArray,
+    cy: FloatArray,
+    r2: FloatArray,
+) -> FloatArray:
+    """``_circle_t`` with the circle given as centre (cx, cy) and squared radius r2.
+
+    Call under ``np.errstate(invalid="ignore", divide="ignore")``.
+    """
+    fx = ox - cx
+    fy = oy - cy
     b = fx * dx + fy * dy
-    c = fx * fx + fy * fy - r * r
+    c = fx * fx + fy * fy - r2
     disc = b * b - c
     # Near root written as c / (far root): no cancellation when the hit is close.
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = c / (np.sqrt(disc) - b)
+    t = c / (np.sqrt(disc) - b)
     t = np.where((disc >= 0.0) & (b < 0.0), t, np.inf)
     return np.where(c <= 0.0, 0.0, t)
 

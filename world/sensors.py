@@ -9,6 +9,7 @@ polygon edge, circle obstacle or other active robot disc, clipped to
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -16,15 +17,18 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from world.arena import N_WALLS, Arena
-from world.raycast import _circle_t, _segment_t
+from world.raycast import _circle_cols, _circle_t, _segment_cols, _segment_t
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Dense path is used when rays x targets is at most this many elements.
+#: Dense path is used when rays x targets is at most this many elements
+#: ("auto" then runs it on the targets left by ``_small_best``).
 DENSE_LIMIT = 40_000
 #: Extra cull radius (m) so culling can never drop a hit within range.
 _CULL_SLACK = 1e-9
+#: Pose columns matching ``ArenaTables.wall_line`` (x, y, x, y).
+_WALL_AXIS = np.array([0, 1, 0, 1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +48,7 @@ class SensorLayout:
     max_range: float
     noise_std: float = 0.0
     _offsets: FloatArray = field(init=False, repr=False)
+    _ray_major: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         zeta = np.array(self.zeta, dtype=np.float64).reshape(-1)
@@ -64,14 +69,17 @@ class SensorLayout:
             w = float(self.sector_width)
             spread = np.linspace(-0.5 * w, 0.5 * w, n)
         offsets = zeta[:, None] + spread[None, :]
-        zeta.setflags(write=False)
-        offsets.setflags(write=False)
+        # (1, k) with k = r * n_sensors + s: the ray order used by read_ir
+        ray_major = np.ascontiguousarray(offsets.T.reshape(1, -1))
+        for a in (zeta, offsets, ray_major):
+            a.setflags(write=False)
         object.__setattr__(self, "zeta", zeta)
         object.__setattr__(self, "rays_per_sensor", n)
         object.__setattr__(self, "sector_width", float(self.sector_width))
         object.__setattr__(self, "max_range", float(self.max_range))
         object.__setattr__(self, "noise_std", float(self.noise_std))
         object.__setattr__(self, "_offsets", offsets)
+        object.__setattr__(self, "_ray_major", ray_major)
 
     @property
     def n_sensors(self) -> int:
@@ -124,7 +132,7 @@ def _check_bodies(
     r = np.asarray(radii, dtype=np.float64)
     if r.shape != (n,):
         raise ValueError(f"radii must be ({n},), got {r.shape}")
-    if np.any(r < 0.0):
+    if (r < 0.0).any():
         raise ValueError("radii must be >= 0 m")
     if active is None:
         act = np.ones(n, dtype=bool)
@@ -158,25 +166,31 @@ def read_ir(
     if method not in ("auto", "dense", "culled"):
         raise ValueError(f"method must be 'auto', 'dense' or 'culled', got {method!r}")
     n = p.shape[0]
-    off = layout.ray_offsets()
-    n_s, n_r = off.shape
+    n_s, n_r = layout.ray_offsets().shape
     k = n_s * n_r
     max_range = layout.max_range
     # Ray order within a robot is ray-major (k = r * n_s + s): cheap final min.
-    ang = p[:, 2:3] + off.T.reshape(1, k)
-    dx = np.cos(ang)
-    dy = np.sin(ang)
-    ox = p[:, 0:1] + rad[:, None] * dx
-    oy = p[:, 1:2] + rad[:, None] * dy
-    act_idx = np.flatnonzero(act)
+    # rays[0..3] = ox, oy, dx, dy (N, k): origins on the body surface, unit directions
+    rays = np.empty((4, n, k))
+    ox, oy, dx, dy = rays
+    np.add(p[:, 2:3], layout._ray_major, out=ox)  # ray angles, overwritten below
+    np.cos(ox, out=dx)
+    np.sin(ox, out=dy)
+    np.multiply(rad[:, None], rays[2:], out=rays[:2])
+    rays[:2] += p[:, :2].T[:, :, None]  # = centre + R * direction
     n_circ = arena.circles.shape[0]
     n_seg = arena.segments.shape[0]
+    small = False
     if method == "auto":
-        dense_cost = n * k * (n_seg + n_circ + act_idx.shape[0])
-        method = "dense" if dense_cost <= DENSE_LIMIT else "culled"
+        dense_cost = n * k * (n_seg + n_circ + int(np.count_nonzero(act)))
+        small = dense_cost <= DENSE_LIMIT
+        method = "dense" if small else "culled"
 
     # Target-first layout (T, N, k): reducing over axis 0 is a fast element-wise min.
-    if method == "dense":
+    if small:
+        best = _small_best(p, rad, act, rays, max_range, arena)
+    elif method == "dense":
+        act_idx = np.flatnonzero(act)
         best = _segment_t(ox, oy, dx, dy, arena.segments[:, None, None, :]).min(axis=0)
         discs = np.column_stack([p[act_idx, :2], rad[act_idx]])
         targets = np.vstack([arena.circles, discs])
@@ -186,6 +200,7 @@ def read_ir(
             best = np.minimum(best, t.min(axis=0))
         best = np.minimum(best, max_range)
     else:
+        act_idx = np.flatnonzero(act)
         walls = arena.segments[:N_WALLS, None, None, :]
         best = np.minimum(_segment_t(ox, oy, dx, dy, walls).min(axis=0), max_range)
         reach = rad + max_range + _CULL_SLACK
@@ -197,6 +212,64 @@ def read_ir(
     if rng is not None and layout.noise_std > 0.0:
         out = np.clip(out + rng.normal(0.0, layout.noise_std, out.shape), 0.0, max_range)
     return out
+
+
+def _small_best(
+    p: FloatArray, rad: FloatArray, act: NDArray[np.bool_], rays: FloatArray, max_range: float, arena: Arena
+) -> FloatArray:
+    """Nearest hit per ray (N, k), clipped to ``max_range``, for small teams.
+
+    ``rays`` (4, N, k) holds ox, oy, dx, dy. One dense (N, targets) distance
+    check lists the (robot, target) pairs in reach: walls (by their lines),
+    polygon edges (by bounding circle), circle obstacles and other active
+    robots' discs (by centre distance); the pair-wise kernels then run only
+    on those pairs' rays. The checks are at least as inclusive as the culled
+    path's, and a dropped pair can only give hits beyond ``max_range``, so
+    readings are identical to the dense path's.
+    """
+    n = p.shape[0]
+    x, y = p[:, 0], p[:, 1]
+    reach = rad + max_range + _CULL_SLACK
+    tab = arena.tables
+    n_d = tab.circle_x.shape[0] + n  # disc targets: circle obstacles, then robots
+    # (3, C + N + P) rows x, y, r: circle obstacles, robots, polygon bounding circles
+    bodies = np.concatenate([p[:, :2].T, rad[None, :]])
+    tgt = np.concatenate([tab.circle_cols, bodies, tab.bound_cols], axis=1)
+    near = np.hypot(x[:, None] - tgt[0], y[:, None] - tgt[1]) <= reach[:, None] + tgt[2]
+    robots = near[:, n_d - n : n_d]
+    robots &= _others(n) & act  # only other, active robots are seen
+    # (N, S): walls (a wall segment is no nearer than its line), then polygon edges
+    seg = np.abs(p[:, _WALL_AXIS] - tab.wall_line) <= reach[:, None]
+    if tab.edge_polygon.shape[0]:
+        seg = np.concatenate([seg, near[:, n_d:][:, tab.edge_polygon]], axis=1)
+    si, sj = np.nonzero(seg)
+    ci, cj = np.nonzero(near[:, :n_d])
+    n_s = si.shape[0]
+    rows = np.concatenate([si, ci])
+    best = np.full((n, rays.shape[2]), max_range)
+    if rows.shape[0] == 0:
+        return best
+    ox, oy, dx, dy = rays[:, rows]
+    vals: list[FloatArray] = []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if n_s:
+            x0, y0, ex, ey = tab.segment_cols[:, sj, None]
+            s = slice(None, n_s)
+            vals.append(_segment_cols(ox[s], oy[s], dx[s], dy[s], x0, y0, ex, ey))
+        if ci.shape[0]:
+            cx, cy, r = tgt[:, cj, None]
+            s = slice(n_s, None)
+            vals.append(_circle_cols(ox[s], oy[s], dx[s], dy[s], cx, cy, r * r))
+    np.minimum.at(best, rows, vals[0] if len(vals) == 1 else np.concatenate(vals))
+    return best
+
+
+@lru_cache(maxsize=64)
+def _others(n: int) -> NDArray[np.bool_]:
+    """(n, n) read-only mask, False on the diagonal."""
+    m = ~np.eye(n, dtype=bool)
+    m.setflags(write=False)
+    return m
 
 
 def _polygon_pairs(

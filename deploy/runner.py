@@ -1,0 +1,115 @@
+"""One run of a scenario, recorded: what ``formations run`` does, whatever the mode.
+
+The recording is always left complete: a normal end, Ctrl-C and SIGTERM all
+finish the MCAP file (SIGTERM is turned into an orderly exit).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import msgspec
+
+from agents.params import Params
+from deploy.inprocess import run_inprocess
+from deploy.runconfig import phase_specs, run_config
+from deploy.scenario import Scenario
+from deploy.summary import summarize
+from protocol.bus import InProcessBus
+from protocol.keys import Keys
+from recording.recorder import Recorder
+
+RUNS_DIR = Path("runs")
+
+
+def default_out(scenario: Scenario) -> Path:
+    return RUNS_DIR / f"{scenario.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+@contextmanager
+def sigterm_exits() -> Iterator[None]:
+    """Within the block SIGTERM raises SystemExit(143), so ``finally`` clauses run."""
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@dataclass
+class RunResult:
+    summary: dict[str, Any]
+    out: Path | None
+
+
+def run_metadata(scenario: Scenario, mode: str, paper_literal: bool) -> dict[str, str]:
+    return {"mode": mode, "paper_literal": json.dumps(paper_literal),
+            "phases": msgspec.json.encode(phase_specs(scenario)).decode(),
+            "duration_s": repr(scenario.duration_s)}
+
+
+def run_scenario(
+    scenario: Scenario, params: Params, *, mode: str = "inprocess", out: Path | None = None,
+    record: bool = True, paper_literal: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure."""
+    run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
+    keys = Keys(run)
+    config = run_config(scenario, run, params)
+    recorder: Recorder | None = None
+    if record:
+        out = out or default_out(scenario)
+        recorder = Recorder(out, keys, config, scenario_text=scenario.text,
+                            run_metadata=run_metadata(scenario, mode, paper_literal),
+                            start_ns=time.time_ns())
+
+    def attach(bus: InProcessBus, keys: Keys) -> None:
+        if recorder is not None:
+            bus.subscribe(keys.everything(), recorder.on_message)
+
+    try:
+        with sigterm_exits():
+            output = run_inprocess(scenario, params, run=run, progress=progress, attach=attach)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    summary = summarize(
+        output.truth.poses(), output.truth.contacts(), phase_specs(scenario),
+        [r.radius for r in scenario.robots], scenario.dt,
+        scenario=scenario.name, mode=mode, seed=scenario.seed, paper_literal=paper_literal,
+        wall_s=round(output.wall_s, 4), messages=output.messages)
+    if out is not None:
+        summary["out"] = str(out)
+    return RunResult(summary, out)
+
+
+def progress_printer(scenario: Scenario, quiet: bool) -> Callable[[int, int], None]:
+    started = time.perf_counter()
+
+    def show(tick: int, total: int) -> None:
+        if quiet:
+            return
+        elapsed = time.perf_counter() - started
+        rate = tick / elapsed if elapsed > 0 else 0.0
+        print(f"\r  t = {tick * scenario.dt:7.1f} / {scenario.duration_s:.0f} s sim"
+              f"  ({rate:,.0f} ticks/s)", end="", file=sys.stderr, flush=True)
+
+    return show

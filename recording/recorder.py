@@ -1,0 +1,236 @@
+"""The recorder node: every message of a run to MCAP, for Foxglove and for ``formations report``.
+
+- every key ``formations/<run>/<rest>`` on its own channel ``/<rest>``, transcoded
+  from MessagePack to JSON with a JSON Schema generated from the protocol's types
+  (Foxglove does not decode msgpack channels); ``world/truth`` is written as
+  ``/world/truth`` in the record shape of recording/records.py;
+- ``/team/architecture`` at the start and at every switch;
+- Foxglove channels ``/scene`` (foxglove.SceneUpdate), ``/tf``
+  (foxglove.FrameTransforms) and ``/events`` (foxglove.Log), with the schemas
+  the foxglove-sdk message classes carry;
+- metadata: the scenario text, the seed, the faults, package versions, the phases.
+
+Log times are sim time anchored at the run's wall-clock start; publish times
+are the wall clock. The file is flushed (a complete chunk) every second of sim
+time, so a SIGKILL loses at most that; a normal end or a signal finishes it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections import deque
+from collections.abc import Iterable
+from functools import cache
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import IO, Any
+
+import msgspec
+from foxglove.messages import FrameTransforms, Log, LogLevel, SceneUpdate
+from mcap.writer import CompressionType, Writer
+
+from protocol.codec import CodecError, decode_any
+from protocol.keys import Keys
+from protocol.messages import Cmd, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
+from recording import scene
+from recording.records import (
+    ArchitectureRecord,
+    TruthRecord,
+    architecture_record,
+    truth_record,
+)
+
+log = logging.getLogger(__name__)
+
+PACKAGES = ("attractor-formations", "eclipse-zenoh", "numpy", "msgspec", "mcap", "foxglove-sdk")
+TRAIL_S = 30.0
+
+
+@cache
+def json_schema(kind: Any) -> bytes:
+    return json.dumps(msgspec.json.schema(kind)).encode()
+
+
+def package_versions() -> dict[str, str]:
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+class Recorder:
+    """Writes one run to ``path``; subscribe with ``keys.everything()`` or call ``on_message``."""
+
+    def __init__(
+        self, path: str | Path, keys: Keys, config: RunConfig, *, scenario_text: str = "",
+        run_metadata: dict[str, str] | None = None, faults: dict[str, str] | None = None,
+        start_ns: int | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.keys, self.config = keys, config
+        self.start_ns = time.time_ns() if start_ns is None else start_ns
+        self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self.writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="attractor-formations")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.messages = 0
+        self.malformed = 0
+        self.closed = False
+        self._flush_every = max(1, round(1.0 / config.dt))
+        self._radii = {r.id: r.radius for r in config.robots}
+        self._relations = list(config.relations)
+        self._target = config.target
+        self._ir: dict[int, list[float]] = {}
+        self._trails: dict[int, deque[tuple[float, float]]] = {
+            r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots}
+        self._pending: list[TeamCommand] = []
+        self._zeta = list(config.sensors.zeta)
+        self._write_metadata(scenario_text, run_metadata or {}, faults or {})
+        self._write_architecture(0.0, config.formation, config.relations)
+        self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
+                        f"{len(config.robots)} robots")
+
+    # --- channels ---------------------------------------------------------------
+
+    def _schema(self, name: str, encoding: str, data: bytes) -> int:
+        if name not in self._schemas:
+            self._schemas[name] = self.writer.register_schema(name=name, encoding=encoding, data=data)
+        return self._schemas[name]
+
+    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes,
+                 message_encoding: str) -> int:
+        if topic not in self._channels:
+            schema_id = self._schema(schema_name, schema_encoding, data)
+            self._channels[topic] = self.writer.register_channel(
+                topic=topic, message_encoding=message_encoding, schema_id=schema_id)
+        return self._channels[topic]
+
+    def _json_channel(self, topic: str, kind: Any) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema",
+                                    json_schema(kind), "json")
+        return channel
+
+    def _write(self, channel: int, t_s: float, data: bytes) -> None:
+        self.writer.add_message(channel_id=channel, log_time=self.log_time(t_s), data=data,
+                                publish_time=time.time_ns())
+        self.messages += 1
+
+    def log_time(self, t_s: float) -> int:
+        return self.start_ns + round(t_s * 1e9)
+
+    def write_json(self, topic: str, t_s: float, record: Any) -> None:
+        self._write(self._json_channel(topic, type(record)), t_s, msgspec.json.encode(record))
+
+    def write_foxglove(self, topic: str, t_s: float, message: SceneUpdate | FrameTransforms | Log) -> None:
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema = type(message).get_schema()
+            channel = self._channel(topic, schema.name, schema.encoding, bytes(schema.data),
+                                    "protobuf")
+        self._write(channel, t_s, message.encode())
+
+    # --- what is written ----------------------------------------------------------
+
+    def _write_metadata(self, scenario_text: str, run_metadata: dict[str, str],
+                        faults: dict[str, str]) -> None:
+        cfg = self.config
+        self.writer.add_metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
+        self.writer.add_metadata("run", {
+            "run": cfg.run, "seed": str(cfg.seed), "dt": repr(cfg.dt),
+            "start_ns": str(self.start_ns), "config": msgspec.json.encode(cfg).decode(),
+            **run_metadata})
+        self.writer.add_metadata("faults", faults)
+        self.writer.add_metadata("versions", package_versions())
+
+    def _write_architecture(self, t_s: float, formation: str, relations: Iterable[Any]) -> None:
+        record: ArchitectureRecord = architecture_record(
+            t_s, formation, list(relations), list(self.config.robots))
+        self.write_json("/team/architecture", t_s, record)
+
+    def event(self, t_s: float, text: str, level: LogLevel = LogLevel.Info, name: str = "supervisor") -> None:
+        """A line on ``/events`` (foxglove.Log)."""
+        self.write_foxglove("/events", t_s, Log(timestamp=scene.timestamp(self.log_time(t_s)),
+                                                level=level, message=text, name=name))
+
+    # --- the bus callback ---------------------------------------------------------
+
+    def on_message(self, key: str, payload: bytes) -> None:
+        """Record one message of the run (the Bus callback)."""
+        if self.closed:
+            return
+        rest = key[len(self.keys.prefix) + 1:] if key.startswith(self.keys.prefix + "/") else key
+        try:
+            message = decode_any(payload)
+        except CodecError as error:
+            self.malformed += 1
+            self.event(self._now, f"malformed message on {rest}: {error}", LogLevel.Warning)
+            return
+        if isinstance(message, Truth):
+            self._on_truth(message)
+            return
+        self._write(self._json_channel("/" + rest, type(message)), self._time_of(message),
+                    msgspec.json.encode(message))
+        if isinstance(message, Sense):
+            self._ir[message.robot] = message.ir_m
+        elif isinstance(message, TeamCommand):
+            self._pending.append(message)
+        elif isinstance(message, WorldMap):
+            self._map = message
+
+    _now = 0.0
+    _map: WorldMap | None = None
+
+    def _time_of(self, message: Message) -> float:
+        t = getattr(message, "t_s", None)
+        if t is not None:
+            return float(t)
+        if isinstance(message, Cmd):
+            return message.tick * self.config.dt
+        return self._now
+
+    def _on_truth(self, truth: Truth) -> None:
+        t = truth.t_s
+        self._now = t
+        for command in [c for c in self._pending if c.tick <= truth.tick]:
+            self._pending.remove(command)
+            if command.relations is not None:
+                self._relations = list(command.relations)
+                self._write_architecture(t, command.formation or "custom", command.relations)
+                self.event(t, f"formation switch to {command.formation}")
+            if command.target is not None:
+                self._target = command.target
+                self.event(t, f"target moved to ({command.target[0]:.2f}, {command.target[1]:.2f})")
+        record: TruthRecord = truth_record(truth)
+        self.write_json("/world/truth", t, record)
+        t_ns = self.log_time(t)
+        entities = scene.robot_entities(t_ns, truth, self._radii, self._ir, self._zeta,
+                                        self.config.sensors.range_m, self._relations)
+        second = truth.tick % self._flush_every == 0
+        if truth.tick % max(1, self._flush_every // 2) == 0:
+            for r in truth.robots:
+                self._trails[r.id].append((r.x, r.y))
+        if second:
+            entities += scene.map_entities(t_ns, self._map or self.config.world, self._target)
+            entities += scene.trail_entities(t_ns, {k: list(v) for k, v in self._trails.items()})
+        self.write_foxglove("/scene", t, scene.scene_update(entities))
+        self.write_foxglove("/tf", t, scene.transforms(t_ns, truth))
+        if second:
+            self.writer.flush()  # type: ignore[no-untyped-call]
+
+    def close(self) -> None:
+        """Finish the file: summary and index written; safe to call twice."""
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.finish()  # type: ignore[no-untyped-call]
+        self._stream.close()
+

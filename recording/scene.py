@@ -1,0 +1,133 @@
+"""Foxglove 3D scene from the truth stream: bodies, headings, obstacles, walls, target,
+trails, IR rays and leader links, as foxglove-sdk messages (protobuf, their own schemas).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+from foxglove.messages import (
+    ArrowPrimitive,
+    Color,
+    CylinderPrimitive,
+    Duration,
+    FrameTransform,
+    FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
+
+from protocol.messages import Relation, Truth, WorldMap
+
+FRAME = "world"
+PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
+           (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
+
+
+def timestamp(t_ns: int) -> Timestamp:
+    return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+def robot_color(robot: int, alpha: float = 1.0) -> Color:
+    r, g, b = PALETTE[robot % len(PALETTE)]
+    return Color(r=r, g=g, b=b, a=alpha)
+
+
+def yaw(phi: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(phi / 2), w=math.cos(phi / 2))
+
+
+def pose(x: float, y: float, z: float = 0.0, phi: float = 0.0) -> Pose:
+    return Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw(phi))
+
+
+def _entity(t_ns: int, ident: str, **primitives: object) -> SceneEntity:
+    return SceneEntity(timestamp=timestamp(t_ns), frame_id=FRAME, id=ident,
+                       lifetime=Duration(sec=0, nsec=0), **primitives)  # type: ignore[arg-type]
+
+
+def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> list[SceneEntity]:
+    """Walls, obstacles and the target (re-sent every second so a seek finds them)."""
+    x0, y0, x1, y1 = world.bounds
+    grey = Color(r=0.35, g=0.35, b=0.35, a=1.0)
+    walls = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.05,
+                          points=[Point3(x=x, y=y, z=0.0) for x, y in
+                                  ((x0, y0), (x1, y0), (x1, y1), (x0, y1))], color=grey)
+    circles = [CylinderPrimitive(pose=pose(x, y, 0.1), size=Vector3(x=2 * r, y=2 * r, z=0.2),
+                                 color=grey) for x, y, r in world.circles]
+    polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.04,
+                              points=[Point3(x=x, y=y, z=0.0) for x, y in poly], color=grey)
+                for poly in world.polygons]
+    target_mark = SpherePrimitive(pose=pose(target[0], target[1], 0.05),
+                                  size=Vector3(x=0.15, y=0.15, z=0.15),
+                                  color=Color(r=0.9, g=0.1, b=0.1, a=1.0))
+    return [_entity(t_ns, "walls", lines=[walls, *polygons]),
+            _entity(t_ns, "obstacles", cylinders=circles),
+            _entity(t_ns, "target", spheres=[target_mark])]
+
+
+def robot_entities(
+    t_ns: int, truth: Truth, radii: Mapping[int, float], ir: Mapping[int, Sequence[float]],
+    ray_angles: Sequence[float], ir_range: float, relations: Sequence[Relation],
+) -> list[SceneEntity]:
+    """Each robot's body, heading arrow and sensed IR rays; the leader-to-follower links."""
+    entities = []
+    where = {r.id: r for r in truth.robots}
+    for r in truth.robots:
+        radius = radii.get(r.id, 0.1)
+        alpha = 1.0 if r.alive else 0.3
+        body = CylinderPrimitive(pose=pose(r.x, r.y, 0.05, r.phi),
+                                 size=Vector3(x=2 * radius, y=2 * radius, z=0.1),
+                                 color=robot_color(r.id, alpha))
+        arrow = ArrowPrimitive(pose=pose(r.x, r.y, 0.11, r.phi), shaft_length=radius * 1.2,
+                               shaft_diameter=0.02, head_length=0.06, head_diameter=0.05,
+                               color=Color(r=0.1, g=0.1, b=0.1, a=alpha))
+        rays = []
+        for zeta, d in zip(ray_angles, ir.get(r.id, ()), strict=False):
+            if d < ir_range:
+                a = r.phi + zeta
+                rays += [Point3(x=r.x + radius * math.cos(a), y=r.y + radius * math.sin(a), z=0.05),
+                         Point3(x=r.x + (radius + d) * math.cos(a),
+                                y=r.y + (radius + d) * math.sin(a), z=0.05)]
+        lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.01, points=rays,
+                               color=Color(r=1.0, g=0.6, b=0.0, a=0.9))] if rays else []
+        entities.append(_entity(t_ns, f"robot/{r.id}", cylinders=[body], arrows=[arrow],
+                                lines=lines))
+    links = []
+    for rel in relations:
+        if rel.leader is not None and rel.leader in where and rel.robot in where:
+            lead, follower = where[rel.leader], where[rel.robot]
+            links += [Point3(x=lead.x, y=lead.y, z=0.02), Point3(x=follower.x, y=follower.y, z=0.02)]
+    entities.append(_entity(t_ns, "links", lines=[LinePrimitive(
+        type=LinePrimitiveLineType.LineList, thickness=0.01, points=links,
+        color=Color(r=0.4, g=0.4, b=0.9, a=0.6))] if links else []))
+    return entities
+
+
+def trail_entities(t_ns: int, trails: dict[int, list[tuple[float, float]]]) -> list[SceneEntity]:
+    return [_entity(t_ns, f"trail/{rid}", lines=[LinePrimitive(
+        type=LinePrimitiveLineType.LineStrip, thickness=0.015,
+        points=[Point3(x=x, y=y, z=0.0) for x, y in points], color=robot_color(rid, 0.5))])
+        for rid, points in trails.items() if len(points) >= 2]
+
+
+def scene_update(entities: list[SceneEntity]) -> SceneUpdate:
+    return SceneUpdate(entities=entities)
+
+
+def transforms(t_ns: int, truth: Truth) -> FrameTransforms:
+    """world -> robot_<id> for every robot."""
+    return FrameTransforms(transforms=[
+        FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=FRAME,
+                       child_frame_id=f"robot_{r.id}", translation=Vector3(x=r.x, y=r.y, z=0.0),
+                       rotation=yaw(r.phi))
+        for r in truth.robots])
