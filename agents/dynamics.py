@@ -187,7 +187,7 @@ def forcelet_field(
     phi: FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
 ) -> FloatArray:
     """Sum of eq. 11's force-lets sampled over headings ``phi`` (Fig. 7's plots)."""
-    diff = np.remainder(phi[:, None] - psi_s[None, :] + np.pi, 2 * np.pi) - np.pi
+    diff = np.pi - np.remainder(np.pi - (phi[:, None] - psi_s[None, :]), 2 * np.pi)  # (-pi, pi]
     result: FloatArray = np.sum(lambda_s * diff * np.exp(-(diff**2) / (2 * sigma_s**2)), axis=1)
     return result
 

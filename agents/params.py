@@ -66,9 +66,12 @@ class Params:
                      "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
-        for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius"):
-            if getattr(self, name) < 0:
+        for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius",
+                     "mask_tolerance", "give_way_fraction", "delta_psi"):
+            if not getattr(self, name) >= 0:  # also rejects NaN
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
+        if not math.isfinite(self.v_min):
+            raise ValueError(f"parameter v_min must be finite, got {self.v_min}")
         if self.v_min > self.v_max:
             raise ValueError(f"v_min {self.v_min} must not exceed v_max {self.v_max}")
 

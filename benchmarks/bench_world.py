@@ -1,12 +1,14 @@
 """Time one world step (read_ir + step_unicycle + resolve_collisions).
 
-Run: .venv/bin/python benchmarks/bench_world.py  (prints median and p90, ms).
+Run: .venv/bin/python benchmarks/bench_world.py  (prints median and p90, ms;
+then, for a 6-robot team, read_ir and resolve_collisions medians in us).
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -68,11 +70,44 @@ def bench(n: int, n_circ: int, steps: int) -> tuple[float, float, float, float]:
     return (float(np.median(f)), float(np.percentile(f, 90)), float(np.median(i)), float(np.percentile(i, 90)))
 
 
+def _median_us(fn: Callable[[], object], calls: int) -> float:
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e6
+
+
+def bench_small(n_circ: int, calls: int = 3000) -> tuple[float, float, float]:
+    """Median (us) for 6 robots: read_ir, resolve_collisions without and with a contact."""
+    poses, arena = scene(6, n_circ, seed=6)
+    layout = SensorLayout(np.linspace(-np.pi / 2, np.pi / 2, 11), np.pi / 10, 5, 0.8, 0.01)
+    radii = np.full(6, R)
+    rng = np.random.default_rng(0)
+    alive = np.ones(6, dtype=bool)
+    touching = poses.copy()  # robot 1 overlaps robot 0 by 0.05 m, as after a step into it
+    side = arena.bounds[2]
+    touching[1, :2] = touching[0, :2] + (0.15 if touching[0, 0] < side / 2 else -0.15, 0.0)
+    _, contacts = resolve_collisions(touching, radii, arena)
+    assert contacts, "the contact case must have a contact"
+    return (
+        _median_us(lambda: read_ir(poses, radii, layout, arena, rng, alive), calls),
+        _median_us(lambda: resolve_collisions(poses, radii, arena, alive), calls),
+        _median_us(lambda: resolve_collisions(touching, radii, arena, alive), calls),
+    )
+
+
 def main() -> None:
     print(f"{'robots':>7} {'circles':>8} {'step med ms':>12} {'step p90 ms':>12} {'ir med ms':>10} {'ir p90 ms':>10}")
     for n, n_circ, steps in ((6, 10, 2000), (100, 200, 300), (1000, 200, 100)):
         med, p90, imed, ip90 = bench(n, n_circ, steps)
         print(f"{n:>7} {n_circ:>8} {med:>12.3f} {p90:>12.3f} {imed:>10.3f} {ip90:>10.3f}")
+    print()
+    print(f"{'robots':>7} {'circles':>8} {'read_ir us':>11} {'resolve us':>11} {'resolve+contact us':>19}")
+    for n_circ in (0, 10, 20):
+        ir, clear, contact = bench_small(n_circ)
+        print(f"{6:>7} {n_circ:>8} {ir:>11.1f} {clear:>11.1f} {contact:>19.1f}")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
 from deploy.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
+from deploy.supervisor import SupervisorError, run_distributed
 from recording.reader import RecordingError
 
 
@@ -43,8 +44,16 @@ def _parser() -> argparse.ArgumentParser:
                                      "the measures of every phase.")
     run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                      help=f"a scenario name in scenarios/ or a TOML file (default {DEFAULT_SCENARIO})")
-    run.add_argument("--mode", choices=["inprocess"], default="inprocess",
-                     help="clock mode: inprocess = every node in one process, in lockstep")
+    run.add_argument("--mode", choices=["lockstep", "realtime", "inprocess"], default="lockstep",
+                     help="lockstep (default): one OS process per robot over Zenoh, the world "
+                          "waits for every agent; realtime: the same on the wall clock; "
+                          "inprocess: every node in one process, the deterministic reference")
+    run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                     help="use the Zenoh router at ENDPOINT instead of starting one")
+    run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                     help="pass ARG to every agent process (repeatable)")
+    run.add_argument("--world-arg", action="append", default=[], metavar="ARG",
+                     help="pass ARG to the world process (repeatable)")
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument("--duration", type=float, metavar="S", help="override the run's length (s)")
     run.add_argument("--paper-literal", action="store_true",
@@ -86,9 +95,16 @@ def _run(args: argparse.Namespace) -> int:
         known = ", ".join(Params().as_dict())
         raise ScenarioError(f"--set: unknown parameter {error.args[0]!r} (known: {known})") from None
     try:
-        result = run_scenario(scenario, params, mode=args.mode, out=args.out,
-                              record=not args.no_record, paper_literal=args.paper_literal,
-                              progress=progress_printer(scenario, args.quiet))
+        if args.mode == "inprocess":
+            result = run_scenario(scenario, params, mode=args.mode, out=args.out,
+                                  record=not args.no_record, paper_literal=args.paper_literal,
+                                  progress=progress_printer(scenario, args.quiet))
+        else:
+            result = run_distributed(
+                scenario, params, mode=args.mode, out=args.out, connect=args.connect,
+                paper_literal=args.paper_literal,
+                extra_args={"agent": args.agent_arg, "world": args.world_arg},
+                progress=progress_printer(scenario, args.quiet))
     finally:
         if not args.quiet:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -137,6 +153,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ScenarioError, RecordingError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return 2
+    except SupervisorError as error:
+        print(f"formations: {error}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # e.g. `formations run --json | head`
         sys.stderr.close()
         return 0

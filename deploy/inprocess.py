@@ -17,6 +17,7 @@ from deploy.scenario import Scenario
 from protocol.bus import InProcessBus
 from protocol.codec import encode
 from protocol.keys import Keys
+from protocol.messages import RunConfig
 from recording.truth_log import TruthLog
 from world.node import WorldNode
 
@@ -38,11 +39,12 @@ class LockstepError(RuntimeError):
 def run_inprocess(
     scenario: Scenario, params: Params, run: str = "inprocess",
     progress: Progress | None = None, attach: Callable[[InProcessBus, Keys], None] | None = None,
+    config: RunConfig | None = None,
 ) -> RunOutput:
     """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers."""
     bus = InProcessBus()
     keys = Keys(run)
-    config = run_config(scenario, run, params)
+    config = config or run_config(scenario, run, params)
     truth = TruthLog(bus, keys)
     if attach is not None:
         attach(bus, keys)

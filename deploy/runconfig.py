@@ -8,9 +8,12 @@ from protocol.messages import RunConfig, TeamCommand
 from recording.metrics import PhaseSpec
 
 
-def run_config(scenario: Scenario, run: str, params: Params) -> RunConfig:
+def run_config(
+    scenario: Scenario, run: str, params: Params, metadata: dict[str, str] | None = None
+) -> RunConfig:
     first = scenario.phases[0]
     return RunConfig(
+        scenario_text=scenario.text, metadata=metadata or {},
         run=run, scenario=scenario.name, seed=scenario.seed, dt=scenario.dt,
         robots=list(scenario.robots), relations=list(first.relations),
         formation=first.formation, target=first.target or scenario.target,

@@ -73,13 +73,11 @@ def run_scenario(
     """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure."""
     run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
     keys = Keys(run)
-    config = run_config(scenario, run, params)
+    config = run_config(scenario, run, params, run_metadata(scenario, mode, paper_literal))
     recorder: Recorder | None = None
     if record:
         out = out or default_out(scenario)
-        recorder = Recorder(out, keys, config, scenario_text=scenario.text,
-                            run_metadata=run_metadata(scenario, mode, paper_literal),
-                            start_ns=time.time_ns())
+        recorder = Recorder(out, keys, config, start_ns=time.time_ns())
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:
@@ -87,7 +85,8 @@ def run_scenario(
 
     try:
         with sigterm_exits():
-            output = run_inprocess(scenario, params, run=run, progress=progress, attach=attach)
+            output = run_inprocess(scenario, params, run=run, progress=progress, attach=attach,
+                                   config=config)
     finally:
         if recorder is not None:
             recorder.close()

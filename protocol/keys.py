@@ -62,6 +62,9 @@ class Keys:
     def run_config(self) -> str:
         return f"{self.prefix}/run/config"
 
+    def control(self) -> str:
+        return f"{self.prefix}/run/control"
+
     def alive(self, role: str, ident: int | str = "") -> str:
         suffix = f"/{ident}" if ident != "" else ""
         return f"{self.prefix}/alive/{role}{suffix}"

@@ -228,11 +228,21 @@ class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
     v_min: Finite
     omega_max: Positive
     params: dict[str, Finite | bool] = {}
+    scenario_text: str = ""
+    metadata: dict[str, str] = {}
+    """What the recorder writes as run metadata (mode, phases, ...)."""
+
+
+class Control(Message, frozen=True, kw_only=True, tag="control"):
+    """``run/control``: the supervisor starts the run; the world announces its end."""
+
+    action: Literal["start", "end"]
+    tick: Tick = 0
 
 
 AnyMessage = (
-    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig
+    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control
 )
 MESSAGE_TYPES: tuple[type[Message], ...] = (
-    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig,
+    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig, Control,
 )

@@ -67,9 +67,8 @@ class Recorder:
     """Writes one run to ``path``; subscribe with ``keys.everything()`` or call ``on_message``."""
 
     def __init__(
-        self, path: str | Path, keys: Keys, config: RunConfig, *, scenario_text: str = "",
-        run_metadata: dict[str, str] | None = None, faults: dict[str, str] | None = None,
-        start_ns: int | None = None,
+        self, path: str | Path, keys: Keys, config: RunConfig, *,
+        faults: dict[str, str] | None = None, start_ns: int | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -92,7 +91,7 @@ class Recorder:
             r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
-        self._write_metadata(scenario_text, run_metadata or {}, faults or {})
+        self._write_metadata(config.scenario_text, config.metadata, faults or {})
         self._write_architecture(0.0, config.formation, config.relations)
         self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
                         f"{len(config.robots)} robots")

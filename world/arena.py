@@ -25,8 +25,9 @@ def _signed_area(vertices: NDArray[np.float64]) -> float:
 class ArenaTables(NamedTuple):
     """Per-arena constants for the small-team kernels, contiguous and read-only.
 
-    Values are copies of ``Arena`` columns, so kernels using them compute
-    bit-identical results to kernels indexing the original arrays.
+    Values are copies of ``Arena`` columns (edge vectors: the same
+    subtraction the kernels do), so kernels using them compute bit-identical
+    results to kernels indexing the original arrays.
     """
 
     circle_x: NDArray[np.float64]  # (C,)
@@ -35,9 +36,6 @@ class ArenaTables(NamedTuple):
     bound_x: NDArray[np.float64]  # (P,) polygon bounding circles
     bound_y: NDArray[np.float64]
     bound_r: NDArray[np.float64]
-    static_x: NDArray[np.float64]  # (C + P,) circles, then polygon bounding circles
-    static_y: NDArray[np.float64]
-    static_r: NDArray[np.float64]
     edge_polygon: NDArray[np.int64]  # (S - N_WALLS,) owning polygon of each edge
     wall_line: NDArray[np.float64]  # (4,) xmin, ymin, xmax, ymax: left, bottom, right, top wall lines
     segment_cols: NDArray[np.float64]  # (4, S) rows x0, y0, ex = x1 - x0, ey = y1 - y0
@@ -52,10 +50,9 @@ def _tables(
     owner: NDArray[np.int64],
     walls: NDArray[np.float64],
 ) -> ArenaTables:
-    static = np.vstack([circles, bounds])
     seg = np.stack([segments[:, 0], segments[:, 1], segments[:, 2] - segments[:, 0], segments[:, 3] - segments[:, 1]])
     circ, bnd = circles.T, bounds.T
-    cols = [np.ascontiguousarray(a) for a in (*circles.T, *bounds.T, *static.T, owner[N_WALLS:], walls, seg, circ, bnd)]
+    cols = [np.ascontiguousarray(a) for a in (*circles.T, *bounds.T, owner[N_WALLS:], walls, seg, circ, bnd)]
     for a in cols:
         a.setflags(write=False)
     return ArenaTables(*cols)

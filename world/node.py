@@ -2,13 +2,19 @@
 
 ``begin_tick`` publishes the tick, every live robot's ``sense`` and the
 ``truth``; the world then waits for every live robot's ``cmd`` of that tick
-(``ready``); ``end_tick`` integrates to the next tick.  A robot whose agent
-sent nothing for a tick stops (v = 0, omega = 0) for that tick.
+(``ready``); ``end_tick`` integrates to the next tick.
+
+The rule for a silent agent: in lockstep, a robot whose agent sent no command
+for a tick stops (v = 0, omega = 0) for that tick.  In realtime, the robot
+keeps the freshest command it has for up to ``hold_ticks`` ticks, then stops.
+A robot whose process died (its liveliness token is gone) stops and is no
+longer waited for.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import numpy as np
 
@@ -54,7 +60,9 @@ def contact_message(contact: object) -> Contact:
 class WorldNode:
     """Bodies, sensors and the clock of one run."""
 
-    def __init__(self, bus: Bus, keys: Keys, config: RunConfig) -> None:
+    def __init__(
+        self, bus: Bus, keys: Keys, config: RunConfig, realtime: bool = False, hold_ticks: int = 10,
+    ) -> None:
         self.bus, self.keys, self.config = bus, keys, config
         self.arena = arena_of(config.world)
         spec = config.sensors
@@ -75,6 +83,9 @@ class WorldNode:
         self.malformed = 0
         self.silent_ticks = 0
         self._cmds: dict[int, Cmd] = {}
+        self.realtime, self.hold_ticks = realtime, hold_ticks
+        self.missed = 0
+        self.after_cmd: Callable[[], None] | None = None
         self._pending: list[TeamCommand] = []
         self._subs = [
             bus.subscribe(keys.cmd_all(), self.on_cmd),
@@ -92,8 +103,13 @@ class WorldNode:
             self.malformed += 1
             log.warning("world: ignored a malformed cmd on %s: %s", key, error)
             return
-        if cmd.robot in self.index and cmd.tick == self.tick:
+        if cmd.robot not in self.index:
+            return
+        if cmd.tick == self.tick or (self.realtime and cmd.tick < self.tick and (
+                cmd.robot not in self._cmds or self._cmds[cmd.robot].tick < cmd.tick)):
             self._cmds[cmd.robot] = cmd
+            if self.after_cmd is not None:
+                self.after_cmd()
 
     def on_command(self, key: str, payload: bytes) -> None:
         try:
@@ -111,7 +127,10 @@ class WorldNode:
     def begin_tick(self) -> None:
         """Publish this tick: the clock, every live robot's sense, the truth."""
         self._apply_commands()
-        self._cmds.clear()
+        if self.realtime:
+            self._cmds = {r: c for r, c in self._cmds.items() if self.tick - c.tick <= self.hold_ticks}
+        else:
+            self._cmds.clear()
         t_s = self.t_s
         if self.tick == 0:
             self.bus.publish(self.keys.world_map(), encode(self.config.world))
@@ -132,13 +151,16 @@ class WorldNode:
 
     def ready(self) -> bool:
         """Every live robot has sent its cmd for this tick."""
-        return all(rid in self._cmds for i, rid in enumerate(self.ids) if self.alive[i])
+        return all(rid in self._cmds and self._cmds[rid].tick == self.tick
+                   for i, rid in enumerate(self.ids) if self.alive[i])
 
     def end_tick(self) -> None:
         """Integrate to the next tick with the commands received (silent robots stop)."""
         cfg = self.config
         for i, rid in enumerate(self.ids):
             cmd = self._cmds.get(rid)
+            if self.alive[i] and (cmd is None or cmd.tick != self.tick):
+                self.missed += 1
             if cmd is None or not self.alive[i]:
                 self.v[i] = self.omega[i] = 0.0
                 self.silent_ticks += int(self.alive[i])

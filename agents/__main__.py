@@ -1,0 +1,5 @@
+import sys
+
+from agents.process import main
+
+sys.exit(main())

@@ -1,0 +1,216 @@
+"""The supervisor: every robot its own OS process, over Zenoh (design.md sections 3-4).
+
+``formations run SCENARIO --mode lockstep|realtime``: start a Zenoh router (a
+Python session in router mode) unless ``--connect`` names one, serve the run's
+configuration on ``run/config``, start the recorder, the world and one agent
+process per robot, wait for every process's liveliness token (no sleeps),
+publish the team commands, start the run, show progress, and stop everything
+at the end, on Ctrl-C, and when any child fails.  Children get
+PR_SET_PDEATHSIG, so none outlives the supervisor, even a SIGKILLed one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from agents.params import Params
+from deploy.report import report
+from deploy.runconfig import run_config, schedule
+from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
+from deploy.scenario import Scenario
+from protocol.codec import CodecError, decode, encode
+from protocol.keys import Keys
+from protocol.messages import Control, WorldTick
+from protocol.transport import free_tcp_endpoint, zenoh_config
+from protocol.zenoh_bus import ZenohBus
+
+PR_SET_PDEATHSIG = 1
+START_TIMEOUT_S = 60.0
+
+
+class SupervisorError(RuntimeError):
+    """A child failed or never came up; the message names it and quotes its error."""
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGKILL me when my parent dies."""
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    os.setpgrp()  # a Ctrl-C in the terminal reaches the supervisor only; it stops us in order
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    process: subprocess.Popen[bytes]
+    log_path: Path
+
+    def error_tail(self, lines: int = 6) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+@dataclass
+class Launch:
+    """What the supervisor passes to its children."""
+
+    connect: list[str]
+    mode: str
+    run: str
+    extra: dict[str, list[str]] = field(default_factory=dict)
+
+
+class Supervisor:
+    def __init__(self, scenario: Scenario, params: Params, mode: str, out: Path,
+                 connect: Sequence[str] = (), paper_literal: bool = False,
+                 extra_args: dict[str, list[str]] | None = None,
+                 announce: Callable[[str], None] | None = None) -> None:
+        self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
+        self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
+        self.keys = Keys(self.run)
+        self.config = run_config(scenario, self.run, params,
+                                 run_metadata(scenario, mode, paper_literal))
+        if connect:
+            self.endpoints = list(connect)
+            self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
+        else:
+            self.endpoints = [free_tcp_endpoint()]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
+        self.extra = extra_args or {}
+        self.announce = announce or (lambda text: print(text, file=sys.stderr))
+        self.children: list[Child] = []
+        self.alive: set[str] = set()
+        self.changed = threading.Condition(self.bus.lock)
+        self.tick = 0
+        self._logs = tempfile.TemporaryDirectory(prefix="formations-")
+        payload = encode(self.config)
+        self.bus.serve(self.keys.run_config(), lambda: payload)
+        self.bus.watch_liveliness(self.keys.alive("**"), self._on_liveliness)
+        self.bus.subscribe(self.keys.tick(), self._on_tick)
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        name = key[len(self.keys.alive("")):].strip("/")
+        (self.alive.add if alive else self.alive.discard)(name)
+        self.changed.notify_all()
+
+    def _on_tick(self, key: str, payload: bytes) -> None:
+        with contextlib.suppress(CodecError):
+            self.tick = decode(payload, WorldTick).tick
+
+    # --- children -------------------------------------------------------------------
+
+    def _spawn(self, name: str, module: str, args: list[str]) -> Child:
+        transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
+        argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
+        log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
+        with open(log_path, "wb") as log_file:
+            process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log_file,
+                                       stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        child = Child(name, argv, process, log_path)
+        self.children.append(child)
+        self.announce(f"  started {name} (pid {process.pid})")
+        return child
+
+    def _check_children(self) -> None:
+        """Raise for the first child that exited with an error (exit 0 is a finished child)."""
+        for child in self.children:
+            code = child.process.poll()
+            if code is not None and code != 0:
+                raise SupervisorError(
+                    f"{child.name} (pid {child.process.pid}) exited with status {code}:\n"
+                    f"{child.error_tail() or '(no output)'}")
+
+    def _wait_alive(self, names: set[str], timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        with self.changed:
+            while not names <= self.alive:
+                self._check_children()
+                if time.monotonic() > deadline:
+                    missing = ", ".join(sorted(names - self.alive))
+                    raise SupervisorError(f"no liveliness from {missing} within {timeout_s:.0f} s")
+                self.changed.wait(0.1)
+
+    def start(self) -> None:
+        base = ["--run", self.run]
+        self._spawn("recorder", "recording.process",
+                    [*base, "--out", str(self.out), "--start-ns", str(time.time_ns())])
+        self._wait_alive({"recorder"}, START_TIMEOUT_S)
+        for robot in self.config.robots:
+            self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),
+                                                        "--mode", self.mode])
+        self._spawn("world", "world", [*base, "--mode", self.mode])
+        expected = {"recorder", "world"} | {f"robot/{r.id}" for r in self.config.robots}
+        self._wait_alive(expected, START_TIMEOUT_S)
+        for command in schedule(self.scenario):
+            self.bus.publish(self.keys.team_command(), encode(command))
+        self.bus.publish(self.keys.control(), encode(Control(action="start")))
+
+    def wait(self, progress: Callable[[int, int], None] | None = None) -> None:
+        world = next(c for c in self.children if c.name == "world")
+        recorder = next(c for c in self.children if c.name == "recorder")
+        last_shown = 0.0
+        while world.process.poll() is None:
+            self._check_children()
+            if progress is not None and time.monotonic() - last_shown > 0.5:
+                progress(self.tick, self.scenario.ticks)
+                last_shown = time.monotonic()
+            time.sleep(0.05)
+        self._check_children()
+        try:
+            recorder.process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            raise SupervisorError("the recorder did not finish within 30 s of the run's end") from None
+        self._check_children()
+
+    def stop(self) -> None:
+        """Stop every child still running (SIGTERM, then SIGKILL), by PID; close the router."""
+        for child in self.children:
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for child in self.children:
+            try:
+                child.process.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait()
+        self.bus.close()
+        self._logs.cleanup()
+
+
+def run_distributed(
+    scenario: Scenario, params: Params, *, mode: str = "lockstep", out: Path | None = None,
+    connect: Sequence[str] = (), paper_literal: bool = False,
+    extra_args: dict[str, list[str]] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run a scenario with one OS process per robot; measure from the recording."""
+    out = out or default_out(scenario)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args)
+    try:
+        with sigterm_exits():
+            supervisor.start()
+            started = time.perf_counter()
+            supervisor.wait(progress)
+            wall_s = time.perf_counter() - started
+    finally:
+        supervisor.stop()
+    summary = report(out)
+    summary.update(mode=mode, wall_s=round(wall_s, 4), out=str(out), processes=len(supervisor.children))
+    return RunResult(summary, out)

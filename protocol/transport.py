@@ -1,0 +1,62 @@
+"""One transport helper for every process: zenoh's own ``--mode --connect --listen --config``.
+
+Sessions never depend on multicast scouting: endpoints are explicit, loopback
+by default.  The liveliness lease is short (1 s) so that a frozen or cut-off
+process is seen gone within about a second (design.md, notes.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_LEASE_MS = 1000
+
+
+def add_transport_arguments(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
+    group = parser.add_argument_group("zenoh transport")
+    group.add_argument("--zmode", "--zenoh-mode", dest="zmode", default=default_mode,
+                       choices=["client", "peer", "router"],
+                       help=f"zenoh session mode (default {default_mode})")
+    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on, e.g. tcp/127.0.0.1:0 (repeatable)")
+    group.add_argument("--config", dest="zconfig", type=Path, metavar="FILE",
+                       help="a zenoh JSON5 configuration file (the options above override it)")
+
+
+def zenoh_config(
+    mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
+    config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS,
+) -> zenoh.Config:
+    """A zenoh Config with scouting off and explicit endpoints."""
+    config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+    config.insert_json5("transport/link/tx/lease", str(lease_ms))
+    config.insert_json5("transport/link/tx/keep_alive", "4")
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    elif mode != "client":
+        config.insert_json5("listen/endpoints", json.dumps([]))
+    return config
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig)
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A TCP endpoint on a port that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        port = probe.getsockname()[1]
+    return f"tcp/{host}:{port}"

@@ -1,0 +1,118 @@
+"""The Bus over Eclipse Zenoh (1.x), behind the same interface as the in-process Bus.
+
+Callbacks are serialized by one lock per bus, so a node sees its messages one
+at a time, as on the in-process Bus.  Publishers are declared once per key and
+block rather than drop under congestion (lockstep must lose nothing).  The
+session is closed on exit: a process that leaves a callback subscriber
+declared would hang.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from protocol.bus import Callback
+
+log = logging.getLogger(__name__)
+
+
+class ZenohSubscription:
+    def __init__(self, subscriber: Any) -> None:
+        self._subscriber = subscriber
+
+    def undeclare(self) -> None:
+        if self._subscriber is not None:
+            with contextlib.suppress(zenoh.ZError):
+                self._subscriber.undeclare()
+            self._subscriber = None
+
+
+class ZenohBus:
+    """A Bus on one zenoh session."""
+
+    def __init__(self, config: zenoh.Config) -> None:
+        self.session = zenoh.open(config)
+        self.lock = threading.RLock()
+        self._publishers: dict[str, Any] = {}
+        self._subscriptions: list[ZenohSubscription] = []
+        self._tokens: list[Any] = []
+        self._closed = False
+
+    def publish(self, key: str, payload: bytes) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = publisher
+        publisher.put(payload)
+
+    def subscribe(self, key_expr: str, callback: Callback) -> ZenohSubscription:
+        def deliver(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
+            with self.lock:
+                try:
+                    callback(str(sample.key_expr), sample.payload.to_bytes())
+                except Exception:  # a node's bug must not kill zenoh's thread silently
+                    log.exception("callback on %s failed", sample.key_expr)
+
+        subscription = ZenohSubscription(self.session.declare_subscriber(key_expr, deliver))
+        self._subscriptions.append(subscription)
+        return subscription
+
+    # --- liveliness and queries ---------------------------------------------------
+
+    def declare_token(self, key: str) -> None:
+        """A liveliness token: peers see this process appear, and see it die."""
+        self._tokens.append(self.session.liveliness().declare_token(key))
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(key, alive)`` for every token matching ``key_expr`` (history included)."""
+        def deliver(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
+            with self.lock:
+                on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._subscriptions.append(ZenohSubscription(
+            self.session.liveliness().declare_subscriber(key_expr, deliver, history=True)))
+
+    def serve(self, key: str, payload: Callable[[], bytes]) -> None:
+        """Answer queries on ``key`` with ``payload()`` (e.g. run/config)."""
+        def reply(query: zenoh.Query) -> None:
+            query.reply(key, payload())
+
+        self._subscriptions.append(ZenohSubscription(self.session.declare_queryable(key, reply)))
+
+    def fetch(self, key: str, timeout_s: float = 10.0) -> bytes:
+        """The first reply to a query on ``key``, retried until ``timeout_s``; TimeoutError if none."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for reply in self.session.get(key, timeout=min(1.0, timeout_s)):
+                if reply.ok is not None:
+                    data: bytes = reply.ok.payload.to_bytes()
+                    return data
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no reply on {key} within {timeout_s} s: is the supervisor up?")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for subscription in self._subscriptions:
+            subscription.undeclare()
+        for token in self._tokens:
+            with contextlib.suppress(zenoh.ZError):
+                token.undeclare()
+        for publisher in self._publishers.values():
+            with contextlib.suppress(zenoh.ZError):
+                publisher.undeclare()
+        self.session.close()  # type: ignore[no-untyped-call]

@@ -1,0 +1,86 @@
+"""The recorder as its own OS process: ``formations record --run RUN --out FILE``.
+
+Subscribes to ``formations/<run>/**`` and writes the same MCAP as the
+in-process recorder; finishes the file when the world announces the end,
+and on SIGTERM or Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+from protocol.codec import CodecError, decode
+from protocol.keys import Keys
+from protocol.messages import Control, RunConfig
+from protocol.transport import add_transport_arguments, config_from_args
+from protocol.zenoh_bus import ZenohBus
+from recording.recorder import Recorder
+
+log = logging.getLogger("recorder")
+
+GRACE_S = 0.3
+"""After the world's end, how long the last agents' messages may still arrive."""
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formations record", description=__doc__)
+    p.add_argument("--run", required=True, help="the run's name")
+    p.add_argument("--out", type=Path, required=True, metavar="RUN.mcap", help="the file to write")
+    p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
+    add_transport_arguments(p)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="recorder: %(message)s")
+    keys = Keys(args.run)
+    done = threading.Event()
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    bus = ZenohBus(config_from_args(args))
+    recorder: Recorder | None = None
+    try:
+        config = decode(bus.fetch(keys.run_config()), RunConfig)
+        recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns())
+
+        def on_message(key: str, payload: bytes) -> None:
+            assert recorder is not None
+            recorder.on_message(key, payload)
+            if key == keys.control():
+                try:
+                    if decode(payload, Control).action == "end":
+                        done.set()
+                except CodecError:
+                    pass
+
+        bus.subscribe(keys.everything(), on_message)
+        bus.declare_token(keys.alive("recorder"))
+        while not done.wait(0.5):
+            pass
+        time.sleep(GRACE_S)
+    except (TimeoutError, CodecError, OSError) as error:
+        print(f"recorder: {error}", file=sys.stderr)
+        return 1
+    finally:
+        with bus.lock:
+            if recorder is not None:
+                recorder.close()
+        bus.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

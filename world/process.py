@@ -1,0 +1,122 @@
+"""The world as its own OS process: ``formations world`` or ``python -m world``.
+
+It fetches the run's configuration from ``run/config``, waits for the
+supervisor's start, then runs the clock: in lockstep it waits for every live
+agent's command each tick (bounded by ``--tick-timeout``); in realtime it
+steps on the wall clock at 1/dt.  At the end it publishes ``run/control`` end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from collections.abc import Sequence
+
+from protocol.codec import CodecError, decode, encode
+from protocol.keys import Keys
+from protocol.messages import Control, RunConfig
+from protocol.transport import add_transport_arguments, config_from_args
+from protocol.zenoh_bus import ZenohBus
+from world.node import WorldNode
+
+log = logging.getLogger("world")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formations world", description=__doc__)
+    p.add_argument("--run", required=True, help="the run's name (its keys live under formations/RUN/)")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                   help="clock: lockstep waits for every agent, realtime steps on the wall clock")
+    p.add_argument("--tick-timeout", type=float, default=5.0, metavar="S",
+                   help="lockstep: longest wait for the agents' commands of one tick (default 5 s)")
+    p.add_argument("--ticks", type=int, help="override the run's length in ticks")
+    add_transport_arguments(p)
+    return p
+
+
+class WorldProcess:
+    def __init__(self, bus: ZenohBus, keys: Keys, config: RunConfig, mode: str,
+                 tick_timeout: float) -> None:
+        self.bus, self.keys, self.config = bus, keys, config
+        self.realtime = mode == "realtime"
+        self.world = WorldNode(bus, keys, config, realtime=self.realtime)
+        self.tick_timeout = tick_timeout
+        self.ready = threading.Condition(bus.lock)
+        self.started = threading.Event()
+        self.world.after_cmd = self.ready.notify_all
+        self.timeouts = 0
+        bus.subscribe(keys.control(), self._on_control)
+        bus.watch_liveliness(keys.alive("robot", "*"), self._on_liveliness)
+
+    def _on_control(self, key: str, payload: bytes) -> None:
+        try:
+            if decode(payload, Control).action == "start":
+                self.started.set()
+        except CodecError as error:
+            log.warning("ignored a malformed control message: %s", error)
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        try:
+            robot = int(key.rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if robot in self.world.index:
+            if not alive:
+                log.warning("robot %d is gone: it stops", robot)
+            self.world.set_alive(robot, alive)
+            self.ready.notify_all()
+
+    def run(self, ticks: int) -> None:
+        dt = self.config.dt
+        start = time.monotonic()
+        for tick in range(ticks + 1):
+            with self.bus.lock:
+                self.world.begin_tick()
+            if tick == ticks:
+                break
+            if self.realtime:
+                delay = start + (tick + 1) * dt - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            else:
+                with self.ready:
+                    if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
+                        self.timeouts += 1
+                        log.warning("tick %d: not every agent answered within %.1f s", tick,
+                                    self.tick_timeout)
+            with self.bus.lock:
+                self.world.end_tick()
+        self.bus.publish(self.keys.control(), encode(Control(action="end", tick=ticks)))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="world: %(message)s")
+    keys = Keys(args.run)
+    bus = ZenohBus(config_from_args(args))
+    try:
+        config = decode(bus.fetch(keys.run_config()), RunConfig)
+        process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout)
+        bus.declare_token(keys.alive("world"))
+        while not process.started.wait(0.5):
+            pass
+        ticks = args.ticks if args.ticks is not None else round(
+            float(config.metadata.get("duration_s", "0")) / config.dt)
+        process.run(ticks)
+        if process.world.missed:
+            log.info("%d robot-ticks without a fresh command", process.world.missed)
+    except (TimeoutError, CodecError) as error:
+        print(f"world: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        bus.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
