@@ -41,6 +41,7 @@ class LinkStats:
     received: int = 0
     stale: int = 0
     malformed: int = 0
+    messages: int = 0
 
 
 def sensor_model(config: RunConfig) -> SensorModel:
@@ -105,6 +106,7 @@ class AgentNode:
     # --- callbacks --------------------------------------------------------------
 
     def on_command(self, key: str, payload: bytes) -> None:
+        self.stats.messages += 1
         try:
             command = decode(payload, TeamCommand)
         except CodecError as error:
@@ -116,6 +118,7 @@ class AgentNode:
                 self._follow(r.leader)
 
     def on_sense(self, key: str, payload: bytes) -> None:
+        self.stats.messages += 1
         try:
             sense = decode(payload, Sense)
         except CodecError as error:
@@ -132,6 +135,7 @@ class AgentNode:
         self._try_step()
 
     def on_leader_state(self, key: str, payload: bytes) -> None:
+        self.stats.messages += 1
         try:
             state = decode(payload, State)
         except CodecError as error:
@@ -191,7 +195,7 @@ class AgentNode:
                 phi_dot=decision.phi_dot, omega=decision.omega, v_d=decision.v_d,
                 masked=decision.masked, compute_us=compute_us,
                 received=self.stats.received, stale=self.stats.stale,
-                malformed=self.stats.malformed,
+                malformed=self.stats.malformed, messages=self.stats.messages,
                 field_obstacles=np.round(f_obstacles, 4).tolist(),
                 field_formation=np.round(f_formation, 4).tolist(),
                 field_total=np.round(f_obstacles + f_formation, 4).tolist())))

@@ -48,6 +48,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="lockstep (default): one OS process per robot over Zenoh, the world "
                           "waits for every agent; realtime: the same on the wall clock; "
                           "inprocess: every node in one process, the deterministic reference")
+    run.add_argument("--speed", type=float, default=1.0, metavar="X",
+                     help="realtime: sim seconds per wall second (default 1)")
+    run.add_argument("--topology", choices=["router", "peer"], default="router",
+                     help="router (default): every process a client of one router; peer: a mesh")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                      help="use the Zenoh router at ENDPOINT instead of starting one")
     run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
@@ -103,8 +107,9 @@ def _run(args: argparse.Namespace) -> int:
             result = run_distributed(
                 scenario, params, mode=args.mode, out=args.out, connect=args.connect,
                 paper_literal=args.paper_literal,
-                extra_args={"agent": args.agent_arg, "world": args.world_arg},
-                progress=progress_printer(scenario, args.quiet))
+                extra_args={"agent": args.agent_arg,
+                            "world": [*args.world_arg, "--speed", str(args.speed)]},
+                progress=progress_printer(scenario, args.quiet), topology=args.topology)
     finally:
         if not args.quiet:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)

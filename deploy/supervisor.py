@@ -79,7 +79,10 @@ class Supervisor:
     def __init__(self, scenario: Scenario, params: Params, mode: str, out: Path,
                  connect: Sequence[str] = (), paper_literal: bool = False,
                  extra_args: dict[str, list[str]] | None = None,
-                 announce: Callable[[str], None] | None = None) -> None:
+                 announce: Callable[[str], None] | None = None, topology: str = "router") -> None:
+        if topology not in ("router", "peer"):
+            raise ValueError(f"topology must be 'router' or 'peer', got {topology!r}")
+        self.topology = topology
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
         self.keys = Keys(self.run)
@@ -116,6 +119,8 @@ class Supervisor:
 
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
         transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
+        if self.topology == "peer":  # a mesh: peers link directly by gossip, the router idles
+            transport += ["--zmode", "peer"]
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
         log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
         with open(log_path, "wb") as log_file:
@@ -197,12 +202,14 @@ def run_distributed(
     scenario: Scenario, params: Params, *, mode: str = "lockstep", out: Path | None = None,
     connect: Sequence[str] = (), paper_literal: bool = False,
     extra_args: dict[str, list[str]] | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None, topology: str = "router",
+    announce: Callable[[str], None] | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording."""
     out = out or default_out(scenario)
     out.parent.mkdir(parents=True, exist_ok=True)
-    supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args)
+    supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
+                            announce=announce, topology=topology)
     try:
         with sigterm_exits():
             supervisor.start()

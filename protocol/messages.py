@@ -113,8 +113,11 @@ class Diag(Message, frozen=True, kw_only=True, tag="diag"):
     masked: int
     compute_us: NonNegative
     received: int = 0
+    """Leader states received so far."""
     stale: int = 0
     malformed: int = 0
+    messages: int = 0
+    """Every message delivered to this agent so far (sense, states, commands)."""
     field_obstacles: list[Finite] = []
     field_formation: list[Finite] = []
     field_total: list[Finite] = []
@@ -149,6 +152,8 @@ class Truth(Message, frozen=True, kw_only=True, tag="truth"):
     t_s: NonNegative
     robots: list[RobotTruth]
     contacts: list[Contact] = []
+    malformed: int = 0
+    """Malformed messages the world has received and ignored so far."""
 
 
 class WorldMap(Message, frozen=True, kw_only=True, tag="map"):

@@ -46,6 +46,8 @@ class ZenohBus:
         self._closed = False
 
     def publish(self, key: str, payload: bytes) -> None:
+        if self._closed:
+            return
         publisher = self._publishers.get(key)
         if publisher is None:
             publisher = self.session.declare_publisher(
@@ -55,9 +57,9 @@ class ZenohBus:
 
     def subscribe(self, key_expr: str, callback: Callback) -> ZenohSubscription:
         def deliver(sample: zenoh.Sample) -> None:
-            if self._closed:
-                return
             with self.lock:
+                if self._closed:
+                    return
                 try:
                     callback(str(sample.key_expr), sample.payload.to_bytes())
                 except Exception:  # a node's bug must not kill zenoh's thread silently
@@ -76,9 +78,9 @@ class ZenohBus:
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(key, alive)`` for every token matching ``key_expr`` (history included)."""
         def deliver(sample: zenoh.Sample) -> None:
-            if self._closed:
-                return
             with self.lock:
+                if self._closed:
+                    return
                 on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
         self._subscriptions.append(ZenohSubscription(
@@ -104,9 +106,11 @@ class ZenohBus:
             time.sleep(0.05)
 
     def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
+        """Undeclare everything and close the session; no callback runs after this."""
+        with self.lock:
+            if self._closed:
+                return
+            self._closed = True
         for subscription in self._subscriptions:
             subscription.undeclare()
         for token in self._tokens:

@@ -25,6 +25,7 @@ class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
     t: NonNegative
     robots: list[TruthRobot]
     contacts: list[Contact] = []
+    malformed: int = 0
 
 
 class ArchitectureRobot(msgspec.Struct, frozen=True, kw_only=True):
@@ -50,7 +51,7 @@ def truth_record(truth: Truth) -> TruthRecord:
         tick=truth.tick, t=truth.t_s,
         robots=[TruthRobot(id=r.id, x=r.x, y=r.y, phi=r.phi, v=r.v, alive=r.alive)
                 for r in truth.robots],
-        contacts=truth.contacts)
+        contacts=truth.contacts, malformed=truth.malformed)
 
 
 def architecture_record(

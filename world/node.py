@@ -141,7 +141,7 @@ class WorldNode:
             robots=[RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]),
                                v=float(v), alive=bool(a))
                     for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
-            contacts=self.contacts)))
+            contacts=self.contacts, malformed=self.malformed)))
         for i, rid in enumerate(self.ids):
             if self.alive[i]:
                 x, y, phi = self.poses[i]

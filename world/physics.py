@@ -6,6 +6,7 @@ Lengths in m, time in s, angles in rad wrapped to (-pi, pi].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -129,10 +130,7 @@ def _candidates(q: FloatArray, r: FloatArray, arena: Arena, dense: bool, margin:
     n = q.shape[0]
     n_c, n_p = arena.circles.shape[0], arena.polygon_bounds.shape[0]
     if dense:
-        a, b = np.triu_indices(n, 1)
-        ci, cj = np.repeat(np.arange(n), n_c), np.tile(np.arange(n_c), n)
-        pi, pk = np.repeat(np.arange(n), n_p), np.tile(np.arange(n_p), n)
-        return _Cand(*(x.astype(np.int64) for x in (a, b, ci, cj, pi, pk)))
+        return _dense_candidates(n, n_c, n_p)
     rmax = float(r.max())
     pairs = cKDTree(q).query_pairs(2.0 * rmax + margin, output_type="ndarray")
     a, b = _lex(pairs[:, 0], pairs[:, 1])
@@ -140,6 +138,18 @@ def _candidates(q: FloatArray, r: FloatArray, arena: Arena, dense: bool, margin:
     pr = float(arena.polygon_bounds[:, 2].max()) if n_p else 0.0
     pi, pk = _cross(q, arena.polygon_bounds[:, :2], rmax + pr + margin)
     return _Cand(a, b, ci, cj, pi, pk)
+
+
+@lru_cache(maxsize=64)
+def _dense_candidates(n: int, n_c: int, n_p: int) -> _Cand:
+    """All pairs for n robots, n_c circles, n_p polygons (read-only, cached by size)."""
+    a, b = np.triu_indices(n, 1)
+    ci, cj = np.repeat(np.arange(n), n_c), np.tile(np.arange(n_c), n)
+    pi, pk = np.repeat(np.arange(n), n_p), np.tile(np.arange(n_p), n)
+    cols = [x.astype(np.int64) for x in (a, b, ci, cj, pi, pk)]
+    for x in cols:
+        x.setflags(write=False)
+    return _Cand(*cols)
 
 
 def _expand(starts: IntArray, counts: IntArray) -> tuple[IntArray, IntArray]:
@@ -341,6 +351,11 @@ def _clear(q: FloatArray, r: FloatArray, arena: Arena) -> bool:
     or borderline cases fall through to the general path (False).
     """
     x, y = q[:, 0], q[:, 1]
+    if x.shape[0] > 1:
+        d = np.hypot(x[None, :] - x[:, None], y[None, :] - y[:, None])
+        np.fill_diagonal(d, np.inf)
+        if not (d > r[:, None] + r[None, :] + CONTACT_TOL).all():
+            return False
     xmin, ymin, xmax, ymax = arena.bounds
     # walls: clamp is a no-op and every gap is beyond contact tolerance
     gap = r + CONTACT_TOL
@@ -348,11 +363,6 @@ def _clear(q: FloatArray, r: FloatArray, arena: Arena) -> bool:
         if not ((c >= lo + r + _SKIN).all() and (c <= hi - r - _SKIN).all()):
             return False
         if not ((c - lo > gap).all() and (hi - c > gap).all()):
-            return False
-    if x.shape[0] > 1:
-        d = np.hypot(x[None, :] - x[:, None], y[None, :] - y[:, None])
-        np.fill_diagonal(d, np.inf)
-        if not (d > r[:, None] + r[None, :] + CONTACT_TOL).all():
             return False
     tab = arena.tables
     if tab.circle_x.shape[0]:
@@ -395,8 +405,9 @@ def _union(x: Pairs, y: Pairs) -> Pairs:
     b = np.concatenate([x[1], y[1]])
     if a.size == 0:
         return a.astype(np.int64), b.astype(np.int64)
-    key = np.unique(np.column_stack([a, b]), axis=0)
-    return key[:, 0].astype(np.int64), key[:, 1].astype(np.int64)
+    # indices are >= 0 and < 2**31: one int64 key sorts exactly like (a, b)
+    key = np.unique((a.astype(np.int64) << 32) | b.astype(np.int64))
+    return key >> 32, key & 0xFFFFFFFF
 
 
 def _contacts(

@@ -33,13 +33,18 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-timeout", type=float, default=5.0, metavar="S",
                    help="lockstep: longest wait for the agents' commands of one tick (default 5 s)")
     p.add_argument("--ticks", type=int, help="override the run's length in ticks")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="realtime: sim seconds per wall second (default 1: 1/dt ticks a second)")
     add_transport_arguments(p)
     return p
 
 
 class WorldProcess:
     def __init__(self, bus: ZenohBus, keys: Keys, config: RunConfig, mode: str,
-                 tick_timeout: float) -> None:
+                 tick_timeout: float, speed: float = 1.0) -> None:
+        if not speed > 0:
+            raise ValueError(f"--speed must be > 0, got {speed}")
+        self.speed = speed
         self.bus, self.keys, self.config = bus, keys, config
         self.realtime = mode == "realtime"
         self.world = WorldNode(bus, keys, config, realtime=self.realtime)
@@ -78,7 +83,7 @@ class WorldProcess:
             if tick == ticks:
                 break
             if self.realtime:
-                delay = start + (tick + 1) * dt - time.monotonic()
+                delay = start + (tick + 1) * dt / self.speed - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
             else:
@@ -99,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     bus = ZenohBus(config_from_args(args))
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
-        process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout)
+        process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout, args.speed)
         bus.declare_token(keys.alive("world"))
         while not process.started.wait(0.5):
             pass
@@ -108,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         process.run(ticks)
         if process.world.missed:
             log.info("%d robot-ticks without a fresh command", process.world.missed)
-    except (TimeoutError, CodecError) as error:
+    except (TimeoutError, CodecError, ValueError) as error:
         print(f"world: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -84,7 +84,8 @@ def test_unknown_scenario_name_suggests() -> None:
 
 
 def test_cli_json_has_the_documented_fields(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "fig9-diamond-column", "--json", "--quiet", "--duration", "25"]) == 0
+    assert main(["run", "fig9-diamond-column", "--mode", "inprocess", "--no-record", "--json", "--quiet",
+                 "--duration", "25"]) == 0
     summary = json.loads(capsys.readouterr().out)
     for key in ("scenario", "mode", "seed", "ticks", "wall_s", "collisions", "min_separation_m",
                 "phases"):
