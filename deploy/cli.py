@@ -67,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, metavar="RUN.mcap",
                      help="where to record (default: runs/<scenario>-<time>.mcap)")
     run.add_argument("--no-record", action="store_true", help="measure only, write no MCAP")
+    run.add_argument("--live", nargs="?", type=int, const=8765, metavar="PORT",
+                     help="serve the Foxglove channels live on ws://127.0.0.1:PORT (default 8765) "
+                          "while the run goes; best with --mode realtime")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
@@ -102,12 +105,14 @@ def _run(args: argparse.Namespace) -> int:
         if args.mode == "inprocess":
             result = run_scenario(scenario, params, mode=args.mode, out=args.out,
                                   record=not args.no_record, paper_literal=args.paper_literal,
+                                  live_port=args.live,
                                   progress=progress_printer(scenario, args.quiet))
         else:
             result = run_distributed(
                 scenario, params, mode=args.mode, out=args.out, connect=args.connect,
                 paper_literal=args.paper_literal,
                 extra_args={"agent": args.agent_arg,
+                            "recorder": [] if args.live is None else ["--live", str(args.live)],
                             "world": [*args.world_arg, "--speed", str(args.speed)]},
                 progress=progress_printer(scenario, args.quiet), topology=args.topology)
     finally:

@@ -68,7 +68,7 @@ def run_metadata(scenario: Scenario, mode: str, paper_literal: bool) -> dict[str
 def run_scenario(
     scenario: Scenario, params: Params, *, mode: str = "inprocess", out: Path | None = None,
     record: bool = True, paper_literal: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None, live_port: int | None = None,
 ) -> RunResult:
     """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure."""
     run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
@@ -77,7 +77,7 @@ def run_scenario(
     recorder: Recorder | None = None
     if record:
         out = out or default_out(scenario)
-        recorder = Recorder(out, keys, config, start_ns=time.time_ns())
+        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port)
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:

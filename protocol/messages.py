@@ -243,6 +243,12 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
 
     action: Literal["start", "end"]
     tick: Tick = 0
+    missed: int = 0
+    """At the end: robot-ticks whose command was not there in time (the robot held or stopped)."""
+    overruns: int = 0
+    """At the end (realtime): ticks the world itself started late."""
+    timeouts: int = 0
+    """At the end (lockstep): ticks that hit the tick timeout."""
 
 
 AnyMessage = (

@@ -147,7 +147,7 @@ def measure_phases(
 ) -> list[PhaseResult]:
     """Measures of every phase that starts before the trajectory ends."""
     phibar = reference_headings(poses[:, :, 2], dt)
-    phases = [spec for spec in phases if spec.start_tick < len(poses)]
+    phases = [spec for spec in phases if spec.start_tick < len(poses) - 1]
     results = []
     for k, spec in enumerate(phases):
         end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)

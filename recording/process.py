@@ -35,6 +35,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True, help="the run's name")
     p.add_argument("--out", type=Path, required=True, metavar="RUN.mcap", help="the file to write")
     p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
+    p.add_argument("--live", type=int, metavar="PORT",
+                   help="also serve /scene, /tf and /events live to Foxglove on ws://127.0.0.1:PORT")
     add_transport_arguments(p)
     return p
 
@@ -54,7 +56,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     recorder: Recorder | None = None
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
-        recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns())
+        recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns(),
+                            live_port=args.live)
 
         def on_message(key: str, payload: bytes) -> None:
             assert recorder is not None

@@ -69,6 +69,7 @@ class Recorder:
     def __init__(
         self, path: str | Path, keys: Keys, config: RunConfig, *,
         faults: dict[str, str] | None = None, start_ns: int | None = None,
+        live_port: int | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,6 +92,7 @@ class Recorder:
             r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
+        self.live = LiveView(live_port) if live_port is not None else None
         self._write_metadata(config.scenario_text, config.metadata, faults or {})
         self._write_architecture(0.0, config.formation, config.relations)
         self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
@@ -136,6 +138,8 @@ class Recorder:
             channel = self._channel(topic, schema.name, schema.encoding, bytes(schema.data),
                                     "protobuf")
         self._write(channel, t_s, message.encode())
+        if self.live is not None:
+            self.live.log(topic, message, self.log_time(t_s))
 
     # --- what is written ----------------------------------------------------------
 
@@ -232,4 +236,32 @@ class Recorder:
         self.closed = True
         self.writer.finish()  # type: ignore[no-untyped-call]
         self._stream.close()
+        if self.live is not None:
+            self.live.close()
+
+
+class LiveView:
+    """The recorder's Foxglove channels served live (foxglove-sdk's WebSocket server).
+
+    Open Foxglove, "Open connection", ``ws://127.0.0.1:<port>``.
+    """
+
+    def __init__(self, port: int) -> None:
+        import foxglove
+        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+
+        self.server = foxglove.start_server(name="attractor-formations", port=port)
+        self.channels: dict[str, Any] = {
+            "/scene": SceneUpdateChannel("/scene"), "/tf": FrameTransformsChannel("/tf"),
+            "/events": LogChannel("/events")}
+
+    def log(self, topic: str, message: Any, log_time_ns: int) -> None:
+        channel = self.channels.get(topic)
+        if channel is not None:
+            channel.log(message, log_time=log_time_ns)
+
+    def close(self) -> None:
+        for channel in self.channels.values():
+            channel.close()
+        self.server.stop()
 

@@ -53,6 +53,7 @@ class WorldProcess:
         self.started = threading.Event()
         self.world.after_cmd = self.ready.notify_all
         self.timeouts = 0
+        self.overruns = 0
         bus.subscribe(keys.control(), self._on_control)
         bus.watch_liveliness(keys.alive("robot", "*"), self._on_liveliness)
 
@@ -86,6 +87,8 @@ class WorldProcess:
                 delay = start + (tick + 1) * dt / self.speed - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+                elif delay < -0.5 * dt / self.speed:
+                    self.overruns += 1
             else:
                 with self.ready:
                     if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
@@ -94,7 +97,9 @@ class WorldProcess:
                                     self.tick_timeout)
             with self.bus.lock:
                 self.world.end_tick()
-        self.bus.publish(self.keys.control(), encode(Control(action="end", tick=ticks)))
+        self.bus.publish(self.keys.control(), encode(Control(
+            action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
+            timeouts=self.timeouts)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
