@@ -247,8 +247,9 @@ class LiveView:
     """
 
     def __init__(self, port: int) -> None:
-        import foxglove
         from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+
+        import foxglove
 
         self.server = foxglove.start_server(name="attractor-formations", port=port)
         self.channels: dict[str, Any] = {
