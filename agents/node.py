@@ -1,17 +1,28 @@
 """The agent node: one robot's dynamics on the Bus.
 
 Each tick: on its ``sense`` it publishes its ``state`` at once (pose and path
-velocity), then, once it has its leader's state of the same tick (lockstep)
-or with the freshest one it has (realtime), it decides and publishes ``cmd``.
-It subscribes to its own sense, to the team commands and to its current
-leader's state only.
+velocity), then, once its leader's link has delivered what the fault model
+says it delivers by this tick (lockstep: without faults, the leader's state
+of the same tick) or with the freshest state it has (realtime), it decides
+and publishes ``cmd``.  It subscribes to its own sense, to the team commands
+and to its current leader's state only.
+
+Leader loss: a leader whose liveliness token is gone, or from whom nothing
+has been delivered for ``leader_timeout_s``, is lost.  Policy
+``reattach_on_leader_loss`` (default): follow the lost leader's own leader
+with the same relation (if the team leader is lost, lead the team to the
+target); otherwise stop safely (v = 0, heading held).  When the lost leader is
+heard again the follower returns to its assigned relation.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import threading
 import time
-from dataclasses import dataclass
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,6 +32,7 @@ from agents.params import Params
 from agents.sensing import ray_offsets
 from protocol.bus import Bus, Subscription
 from protocol.codec import CodecError, decode, encode
+from protocol.faults import LinkInbox, LinkStats, schedule_for
 from protocol.keys import Keys
 from protocol.messages import (
     FIELD_SAMPLES,
@@ -37,11 +49,10 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class LinkStats:
-    received: int = 0
-    stale: int = 0
+class AgentStats:
     malformed: int = 0
     messages: int = 0
+    leader_losses: int = 0
 
 
 def sensor_model(config: RunConfig) -> SensorModel:
@@ -57,7 +68,7 @@ class AgentNode:
         self, bus: Bus, keys: Keys, robot_id: int, config: RunConfig, params: Params,
         lockstep: bool = True, diagnostics: bool = True,
     ) -> None:
-        self.bus, self.keys, self.id = bus, keys, robot_id
+        self.bus, self.keys, self.id, self.config = bus, keys, robot_id, config
         self.params, self.lockstep, self.diagnostics = params, lockstep, diagnostics
         self.radii = {r.id: r.radius for r in config.robots}
         if robot_id not in self.radii:
@@ -65,14 +76,24 @@ class AgentNode:
         self.radius = self.radii[robot_id]
         self.sensors = sensor_model(config)
         self.rng = np.random.default_rng([config.seed, 1, robot_id])
-        self.relation = next(r for r in config.relations if r.robot == robot_id)
+        self.team: dict[int, Relation] = {r.robot: r for r in config.relations}
+        self.relation = self.team[robot_id]
         self.v = 0.0
-        self.stats = LinkStats()
+        self.stats = AgentStats()
+        self.link = LinkStats()
+        self.lost: set[int] = set()
+        self.silent: set[int] = set()
+        self._lock: AbstractContextManager[object] = getattr(bus, "lock", None) or nullcontext()
         self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
-        self._leader_states: dict[int, State] = {}
+        self._latest: dict[int, State] = {}
+        self._heard: dict[int, int] = {}
+        self._inboxes: dict[int, LinkInbox] = {}
         self._leader_subs: dict[int, Subscription] = {}
         self._pending: list[TeamCommand] = []
+        self._seen_commands: set[int] = set()
+        self._improvised: set[int] = set()
+        """Leaders followed by the loss policy, until first heard."""
         self._subs = [
             bus.subscribe(keys.sense(robot_id), self.on_sense),
             bus.subscribe(keys.team_command(), self.on_command),
@@ -82,26 +103,48 @@ class AgentNode:
     # --- wiring -----------------------------------------------------------------
 
     def _follow(self, leader: int | None) -> None:
-        if leader is not None and leader not in self._leader_subs:
-            self._leader_subs[leader] = self.bus.subscribe(self.keys.state(leader), self.on_leader_state)
+        if leader is None or leader in self._leader_subs:
+            return
+        schedule = schedule_for(tuple(self.config.faults), self.config.seed, leader, self.id,
+                                self.config.dt, integer_delays=self.lockstep)
+        self._inboxes[leader] = LinkInbox(schedule, self.link)
+        self._leader_subs[leader] = self.bus.subscribe(self.keys.state(leader), self.on_leader_state)
+
+    def _unfollow_unused(self) -> None:
+        wanted = {self.relation.leader, self.effective_relation().leader}
+        wanted |= {r.leader for c in self._pending for r in c.relations or [] if r.robot == self.id}
+        for leader in [j for j in self._leader_subs if j not in wanted]:
+            self._leader_subs.pop(leader).undeclare()
+            self._inboxes.pop(leader, None)
+            self._latest.pop(leader, None)
 
     def _apply_commands(self, tick: int) -> None:
         due = [c for c in self._pending if c.tick <= tick]
         if not due:
             return
         self._pending = [c for c in self._pending if c.tick > tick]
-        for command in due:
-            mine = [r for r in command.relations or [] if r.robot == self.id]
-            if mine:
-                self.relation = mine[0]
-        for leader in list(self._leader_subs):
-            if leader != self.relation.leader and not any(
-                r.robot == self.id and r.leader == leader
-                for c in self._pending for r in c.relations or []
-            ):
-                self._leader_subs.pop(leader).undeclare()
-                self._leader_states.pop(leader, None)
-        self._follow(self.relation.leader)
+        for command in sorted(due, key=lambda c: c.seq):
+            for r in command.relations or []:
+                self.team[r.robot] = r
+        self.relation = self.team[self.id]
+        self._follow(self.effective_relation().leader)
+        self._unfollow_unused()
+
+    def effective_relation(self) -> Relation:
+        """The assigned relation, or what the leader-loss policy makes of it."""
+        relation = self.relation
+        if relation.leader is None or relation.leader not in self.lost | self.silent:
+            return relation
+        if not self.params.reattach_on_leader_loss:
+            return replace(relation, kind=None)  # stop safely
+        leader: int | None = relation.leader
+        seen = {self.id}
+        while leader is not None and leader in self.lost | self.silent and leader not in seen:
+            seen.add(leader)
+            leader = self.team[leader].leader
+        if leader is None or leader in seen:
+            return Relation(robot=self.id)  # the team leader is gone: lead the team
+        return replace(relation, leader=leader)
 
     # --- callbacks --------------------------------------------------------------
 
@@ -112,10 +155,27 @@ class AgentNode:
         except CodecError as error:
             self._malformed(key, error)
             return
+        if command.seq in self._seen_commands:
+            return
+        self._seen_commands.add(command.seq)
         self._pending.append(command)
         for r in command.relations or []:
             if r.robot == self.id:
                 self._follow(r.leader)
+
+    def on_liveliness(self, robot: int, alive: bool) -> None:
+        """A peer's liveliness token appeared or vanished."""
+        if alive:
+            self.lost.discard(robot)
+        elif robot != self.id and robot not in self.lost:
+            self.lost.add(robot)
+            if robot == self.relation.leader:
+                self.stats.leader_losses += 1
+                log.warning("robot %d: leader %d is gone", self.id, robot)
+        leader = self.effective_relation().leader
+        if leader is not None and leader not in self._leader_subs:
+            self._improvised.add(leader)
+        self._follow(leader)
 
     def on_sense(self, key: str, payload: bytes) -> None:
         self.stats.messages += 1
@@ -141,14 +201,38 @@ class AgentNode:
         except CodecError as error:
             self._malformed(key, error)
             return
-        if state.robot not in self._leader_subs:
+        inbox = self._inboxes.get(state.robot)
+        if inbox is None:
             return
-        self.stats.received += 1
-        previous = self._leader_states.get(state.robot)
+        if self.lockstep:
+            inbox.arrive(state.tick, state)
+            self._try_step()
+            return
+        inbox.stats.received += 1
+        fate = inbox.schedule.fate(state.tick)
+        inbox.stats.add_fate(fate)
+        if not fate.delivered:
+            return
+        copies = 2 if fate.duplicated else 1
+        if fate.delay > 0:
+            timer = threading.Timer(fate.delay / 1000.0, self._deliver_late, (state, copies))
+            timer.daemon = True
+            timer.start()
+        else:
+            for _ in range(copies):
+                self._deliver(state)
+
+    def _deliver_late(self, state: State, copies: int) -> None:
+        with self._lock:
+            for _ in range(copies):
+                self._deliver(state)
+
+    def _deliver(self, state: State) -> None:
+        previous = self._latest.get(state.robot)
         if previous is not None and previous.tick >= state.tick:
-            self.stats.stale += 1
+            self.link.stale += 1
             return
-        self._leader_states[state.robot] = state
+        self._latest[state.robot] = state
         self._try_step()
 
     def _malformed(self, key: str, error: object) -> None:
@@ -157,30 +241,81 @@ class AgentNode:
 
     # --- the step ---------------------------------------------------------------
 
-    def _leader_view(self, relation: Relation, tick: int) -> tuple[bool, LeaderState | None]:
-        """(ready to step, what is known of the leader)."""
-        if relation.leader is None:
-            return True, None
-        state = self._leader_states.get(relation.leader)
-        if self.lockstep and (state is None or state.tick < tick):
-            return False, None
-        if state is None:
-            return True, None
-        return True, LeaderState(state.x, state.y, state.phi, state.v, self.radii[relation.leader])
+    def _leader_view(self, leader: int, tick: int) -> tuple[bool, State | None]:
+        """(ready to step, the freshest state of ``leader`` delivered by this tick)."""
+        if not self.lockstep:
+            return True, self._latest.get(leader)
+        inbox = self._inboxes[leader]
+        ready, state = inbox.view(tick)
+        if not ready and leader in self._improvised:  # taken on by the loss policy just now:
+            return True, None  # its state of this tick may have gone out before we subscribed
+        return ready, state if isinstance(state, State) else None
+
+    def _check_silence(self, leader: int, state: State | None, tick: int) -> None:
+        """A leader from whom nothing was delivered for leader_timeout_s is lost (silent)."""
+        if state is not None:
+            self._improvised.discard(leader)
+            self._heard[leader] = state.tick
+            if leader in self.silent and tick - state.tick < self._timeout_ticks():
+                self.silent.discard(leader)
+            return
+        first = self._heard.setdefault(leader, tick)
+        if tick - first >= self._timeout_ticks() and leader not in self.silent:
+            self.silent.add(leader)
+            self.stats.leader_losses += 1
+
+    def _timeout_ticks(self) -> int:
+        return max(1, round(self.params.leader_timeout_s / self.config.dt))
 
     def _try_step(self) -> None:
         sense = self._sense
         if sense is None:
             return
-        ready, leader = self._leader_view(self.relation, sense.tick)
-        if not ready:
-            return
+        tick = sense.tick
+        assigned = self.relation.leader
+        if assigned is not None:
+            # the assigned leader is watched even while the loss policy is in force
+            self._follow(assigned)
+            ready, state = self._leader_view(assigned, tick)
+            gone = assigned in self.lost or assigned in self.silent
+            if not ready and not gone:
+                return
+            fresh = state if ready and state is not None and (
+                tick - state.tick < self._timeout_ticks()) else None
+            self._check_silence(assigned, fresh, tick)
+        relation = self.effective_relation()
+        leader: LeaderState | None = None
+        age = 0
+        if relation.leader is not None:
+            if relation.leader != assigned and relation.leader not in self._leader_subs:
+                self._improvised.add(relation.leader)
+            self._follow(relation.leader)
+            ready, state = self._leader_view(relation.leader, tick)
+            if not ready:
+                if relation.leader != assigned:
+                    return
+                state = None
+            if state is not None:
+                age = tick - state.tick
+                leader = self._leader_state(state, age)
+        self._step(sense, relation, leader, age)
+
+    def _leader_state(self, state: State, age_ticks: int) -> LeaderState:
+        """What is known of the leader; with compensation, extrapolated over the message's age."""
+        x, y = state.x, state.y
+        if self.params.compensate_latency and age_ticks > 0:
+            horizon = age_ticks * self.config.dt
+            x += state.v * math.cos(state.phi) * horizon
+            y += state.v * math.sin(state.phi) * horizon
+        return LeaderState(x, y, state.phi, state.v, self.radii[state.robot])
+
+    def _step(self, sense: Sense, relation: Relation, leader: LeaderState | None, age: int) -> None:
         self._sense = None
         started = time.perf_counter()
         obs = Observation(sense.x, sense.y, sense.phi, self.v, self.radius,
                           np.asarray(sense.ir_m, dtype=float), sense.target, leader)
         xi_heading, xi_velocity = self.rng.standard_normal(2)
-        decision = decide(obs, self.relation, self.sensors, self.params,
+        decision = decide(obs, relation, self.sensors, self.params,
                           float(xi_heading), float(xi_velocity))
         self.v = decision.v_next
         self.bus.publish(self.keys.cmd(self.id), encode(Cmd(
@@ -188,14 +323,17 @@ class AgentNode:
         if self.diagnostics:
             compute_us = (time.perf_counter() - started) * 1e6
             f_obstacles, f_formation = heading_field(decision, self._phi_grid)
+            link = self.link
             self.bus.publish(self.keys.diag(self.id), encode(Diag(
                 tick=sense.tick, t_s=sense.t_s, robot=self.id, regime=decision.regime,
-                leader=self.relation.leader, phi=sense.phi, v=obs.v,
+                leader=relation.leader, phi=sense.phi, v=obs.v,
                 f_obstacles=decision.f_obstacles, f_formation=decision.f_formation,
                 phi_dot=decision.phi_dot, omega=decision.omega, v_d=decision.v_d,
                 masked=decision.masked, compute_us=compute_us,
-                received=self.stats.received, stale=self.stats.stale,
-                malformed=self.stats.malformed, messages=self.stats.messages,
+                received=link.received, stale=link.stale, malformed=self.stats.malformed,
+                messages=self.stats.messages, dropped=link.dropped, delayed=link.delayed,
+                duplicated=link.duplicated, reordered=link.reordered, leader_age=age,
+                leader_losses=self.stats.leader_losses,
                 field_obstacles=np.round(f_obstacles, 4).tolist(),
                 field_formation=np.round(f_formation, 4).tolist(),
                 field_total=np.round(f_obstacles + f_formation, 4).tolist())))

@@ -16,6 +16,7 @@ from deploy.runner import progress_printer, run_scenario
 from deploy.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
 from deploy.supervisor import SupervisorError, run_distributed
+from protocol.faults import FOREVER, FaultRule
 from recording.reader import RecordingError
 
 
@@ -30,6 +31,28 @@ def _override(text: str) -> tuple[str, float | bool]:
         return name.strip(), float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--set {name}: {value!r} is not a number") from None
+
+
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
+    return a, b
+
+
+def cli_faults(args: argparse.Namespace) -> tuple[FaultRule, ...]:
+    """The command line's link faults as one rule (none if it names none)."""
+    if not (args.drop or args.latency or args.jitter or args.burst or args.duplicate or args.reorder):
+        return ()
+    window = args.fault_window or (0.0, FOREVER)
+    enter, leave = args.burst or (0.0, 1.0)
+    try:
+        return (FaultRule(from_s=window[0], until_s=window[1], drop=args.drop, latency=args.latency,
+                          jitter=args.jitter, burst_enter=enter, burst_exit=leave,
+                          duplicate=args.duplicate, reorder=args.reorder),)
+    except ValueError as error:
+        raise ScenarioError(f"link faults: {error}") from None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -72,6 +95,20 @@ def _parser() -> argparse.ArgumentParser:
                           "while the run goes; best with --mode realtime")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    faults = run.add_argument_group(
+        "link faults", "on every robot-to-robot link, added to the scenario's [[fault]] tables; "
+        "latency and jitter are in ticks (lockstep, inprocess) or milliseconds (realtime)")
+    faults.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop probability")
+    faults.add_argument("--latency", type=float, default=0.0, metavar="N", help="delay")
+    faults.add_argument("--jitter", type=float, default=0.0, metavar="N", help="uniform +- jitter")
+    faults.add_argument("--burst", type=_pair, metavar="ENTER,EXIT",
+                        help="Gilbert-Elliott burst loss: P(good->bad), P(bad->good) per message")
+    faults.add_argument("--duplicate", type=float, default=0.0, metavar="P")
+    faults.add_argument("--reorder", type=float, default=0.0, metavar="P")
+    faults.add_argument("--fault-window", type=_pair, metavar="FROM,UNTIL",
+                        help="apply these faults only from FROM to UNTIL s")
+    faults.add_argument("--compensate", action="store_true",
+                        help="followers extrapolate their leader's state over its age")
 
     rep = sub.add_parser("report", help="the measures of a recorded run, from the MCAP alone",
                          description="Recompute a run's measures from its recording (also a "
@@ -96,8 +133,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.seed is not None or args.duration is not None:
         scenario = replace(scenario, seed=args.seed if args.seed is not None else scenario.seed,
                            duration_s=args.duration or scenario.duration_s)
+    scenario = replace(scenario, faults=scenario.faults + cli_faults(args))
+    overrides = dict(args.set)
+    if args.compensate:
+        overrides["compensate_latency"] = True
     try:
-        params = scenario_params(scenario, args.paper_literal, dict(args.set))
+        params = scenario_params(scenario, args.paper_literal, overrides)
     except KeyError as error:
         known = ", ".join(Params().as_dict())
         raise ScenarioError(f"--set: unknown parameter {error.args[0]!r} (known: {known})") from None

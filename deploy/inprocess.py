@@ -9,11 +9,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 from agents.node import AgentNode
 from agents.params import Params
 from deploy.runconfig import run_config, schedule
 from deploy.scenario import Scenario
+from deploy.summary import link_totals
 from protocol.bus import InProcessBus
 from protocol.codec import encode
 from protocol.keys import Keys
@@ -30,6 +32,7 @@ class RunOutput:
     ticks: int
     wall_s: float
     messages: int
+    links: dict[str, int]
 
 
 class LockstepError(RuntimeError):
@@ -50,13 +53,14 @@ def run_inprocess(
         attach(bus, keys)
     world = WorldNode(bus, keys, config)
     agents = [AgentNode(bus, keys, r.id, config, params) for r in config.robots]
-    commands = schedule(scenario)
     ticks = scenario.ticks
+    # the whole schedule goes out before tick 0, as the supervisor does: each command
+    # takes effect at its tick, and followers subscribe to future leaders in advance
+    for command in schedule(scenario):
+        bus.publish(keys.team_command(), encode(command))
     started = time.perf_counter()
     try:
         for tick in range(ticks + 1):
-            while commands and commands[0].tick <= tick + 1:
-                bus.publish(keys.team_command(), encode(commands.pop(0)))
             world.begin_tick()
             bus.pump()
             if tick == ticks:
@@ -71,4 +75,6 @@ def run_inprocess(
         for agent in agents:
             agent.close()
         world.close()
-    return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered)
+    counters = [SimpleNamespace(**vars(a.link), **vars(a.stats)) for a in agents]
+    return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
+                     links=link_totals(counters))

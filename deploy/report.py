@@ -7,7 +7,7 @@ from typing import Any
 
 import msgspec
 
-from deploy.summary import summarize
+from deploy.summary import link_totals, summarize
 from recording.metrics import PhaseSpec
 from recording.reader import Recording, RecordingError, read_recording
 
@@ -26,6 +26,7 @@ def report(path: str | Path) -> dict[str, Any]:
         recording.poses(), recording.contacts(), phases, [r.radius for r in config.robots],
         config.dt, scenario=config.scenario, mode=run.get("mode", "?"), seed=config.seed,
         paper_literal=run.get("paper_literal") == "true", wall_s=round((last - first) / 1e9, 4))
+    summary["links"] = link_totals(list(recording.last_diag.values()))
     summary["recording"] = str(path)
     summary["complete"] = recording.complete
     return summary

@@ -13,6 +13,7 @@ def run_config(
 ) -> RunConfig:
     first = scenario.phases[0]
     return RunConfig(
+        faults=list(scenario.faults),
         scenario_text=scenario.text, metadata=metadata or {},
         run=run, scenario=scenario.name, seed=scenario.seed, dt=scenario.dt,
         robots=list(scenario.robots), relations=list(first.relations),

@@ -94,7 +94,7 @@ def run_scenario(
         output.truth.poses(), output.truth.contacts(), phase_specs(scenario),
         [r.radius for r in scenario.robots], scenario.dt,
         scenario=scenario.name, mode=mode, seed=scenario.seed, paper_literal=paper_literal,
-        wall_s=round(output.wall_s, 4), messages=output.messages)
+        wall_s=round(output.wall_s, 4), messages=output.messages, links=output.links)
     if out is not None:
         summary["out"] = str(out)
     return RunResult(summary, out)

@@ -16,6 +16,7 @@ from typing import Any
 
 from agents.formations import CATALOGUE, desired_position, make_column, validate_team
 from agents.params import Params
+from protocol.faults import FaultRule
 from protocol.messages import Relation, RobotSpec, SensorSpec, WorldMap
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -47,10 +48,27 @@ SECTIONS: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
               "theta_deg": (Number, False), "order": ((list,), False),
               "target": ((list,), False), "converge_within_s": (Number, False),
               "hold_s": (Number, False), "tolerance": (Number, False)},
+    "fault": {"sender": ((str, int), False), "receiver": ((str, int), False),
+              "from_s": (Number, False), "until_s": (Number, False), "drop": (Number, False),
+              "latency": (Number, False), "jitter": (Number, False),
+              "burst_enter": (Number, False), "burst_exit": (Number, False),
+              "duplicate": (Number, False), "reorder": (Number, False)},
+    "process_fault": {"robot": ((int,), True), "at_s": (Number, True), "action": ((str,), True)},
     "relation": {"robot": ((int,), True), "leader": ((int,), False), "kind": ((str,), False),
                  "d": (Number, False), "theta_deg": (Number, False), "side": ((int,), False)},
 }
-TOP_LEVEL = ("scenario", "team", "arena", "target", "sensors", "params", "phase")
+TOP_LEVEL = ("scenario", "team", "arena", "target", "sensors", "params", "phase", "fault",
+             "process_fault")
+PROCESS_ACTIONS = ("kill", "freeze", "resume", "restart")
+
+
+@dataclass(frozen=True)
+class ProcessFault:
+    """At ``at_s``, do ``action`` to robot ``robot``'s process (distributed modes)."""
+
+    robot: int
+    at_s: float
+    action: str
 
 
 @dataclass(frozen=True)
@@ -81,6 +99,8 @@ class Scenario:
     sensors: SensorSpec
     phases: tuple[Phase, ...]
     params: dict[str, float | bool] = field(default_factory=dict)
+    faults: tuple[FaultRule, ...] = ()
+    process_faults: tuple[ProcessFault, ...] = ()
 
     @property
     def ticks(self) -> int:
@@ -186,12 +206,49 @@ def parse_scenario(text: str, path: Path | None = None) -> Scenario:
                       "lower v_max or dt")
     phases = _phases(w, data.get("phase", []), count, radius, target, duration_s)
     robots = _start(w, team, count, radius)
+    faults = _faults(w, data.get("fault", []))
+    process_faults = _process_faults(w, data.get("process_fault", []), count, duration_s)
     return Scenario(
+        faults=faults, process_faults=process_faults,
         name=str(meta.get("name", path.stem if path else "scenario")), path=path, text=text,
         description=str(meta.get("description", "")), duration_s=duration_s,
         seed=int(meta.get("seed", 1)), dt=dt, robots=robots, world=world,
         target=(target[0], target[1]), sensors=sensors, phases=phases, params=params,
     )
+
+
+def _faults(w: _Where, tables: Any) -> tuple[FaultRule, ...]:
+    if not isinstance(tables, list):
+        raise w.error("[[fault]]", "expected an array of tables: write [[fault]]")
+    rules = []
+    for k, table in enumerate(tables):
+        where = f"fault[{k}]"
+        w.check(where, table, SECTIONS["fault"])
+        values = {key: (str(v) if key in ("sender", "receiver") else float(v))
+                  for key, v in table.items()}
+        try:
+            rules.append(FaultRule(**values))  # type: ignore[arg-type]
+        except ValueError as error:
+            raise w.error(where, str(error)) from None
+    return tuple(rules)
+
+
+def _process_faults(w: _Where, tables: Any, count: int, duration_s: float) -> tuple[ProcessFault, ...]:
+    if not isinstance(tables, list):
+        raise w.error("[[process_fault]]", "expected an array of tables: write [[process_fault]]")
+    faults = []
+    for k, table in enumerate(tables):
+        where = f"process_fault[{k}]"
+        w.check(where, table, SECTIONS["process_fault"])
+        if table["action"] not in PROCESS_ACTIONS:
+            raise w.error(f"{where}.action", f"unknown action {table['action']!r}",
+                          suggest(table["action"], PROCESS_ACTIONS))
+        if not 0 <= table["robot"] < count:
+            raise w.error(f"{where}.robot", f"no robot {table['robot']} in a team of {count}")
+        if not 0 <= table["at_s"] < duration_s:
+            raise w.error(f"{where}.at_s", f"must be within the run (0 to {duration_s} s)")
+        faults.append(ProcessFault(table["robot"], float(table["at_s"]), table["action"]))
+    return tuple(sorted(faults, key=lambda f: f.at_s))
 
 
 def _params(w: _Where, table: Any, dt: float) -> dict[str, float | bool]:

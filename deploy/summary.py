@@ -35,6 +35,14 @@ def summarize(
     }
 
 
+COUNTERS = ("dropped", "delayed", "duplicated", "reordered", "stale", "malformed", "leader_losses")
+
+
+def link_totals(per_robot: Sequence[Any]) -> dict[str, int]:
+    """Injected faults and link events summed over the robots (from each one's counters)."""
+    return {name: int(sum(getattr(c, name, 0) for c in per_robot)) for name in COUNTERS}
+
+
 def _m(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
@@ -56,6 +64,9 @@ def render_text(summary: dict[str, Any]) -> str:
             f"  {p['formation']:<12} {p['start_s']:6.1f} s  {settled:>8}  {deadline:>8}"
             f"  {_m(p['final_error_m']):>8} m  {_m(p['max_error_after_settle_m']):>8} m  {mark}"
         )
+    links = summary.get("links")
+    if links and any(links.values()):
+        lines.append("  links: " + ", ".join(f"{k} {v}" for k, v in links.items() if v))
     if "out" in summary:
         lines.append(f"  recording: {summary['out']}")
     lines.append("converged: " + ("yes, every phase on time" if summary["converged"] else "NO"))

@@ -65,6 +65,9 @@ class Keys:
     def control(self) -> str:
         return f"{self.prefix}/run/control"
 
+    def event(self) -> str:
+        return f"{self.prefix}/run/event"
+
     def alive(self, role: str, ident: int | str = "") -> str:
         suffix = f"/{ident}" if ident != "" else ""
         return f"{self.prefix}/alive/{role}{suffix}"

@@ -12,6 +12,8 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from protocol.faults import FaultRule
+
 SCHEMA_VERSION = 1
 
 Finite = Annotated[float, msgspec.Meta(ge=-1e12, le=1e12)]
@@ -118,6 +120,14 @@ class Diag(Message, frozen=True, kw_only=True, tag="diag"):
     malformed: int = 0
     messages: int = 0
     """Every message delivered to this agent so far (sense, states, commands)."""
+    dropped: int = 0
+    delayed: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    """Faults injected on this agent's leader links so far."""
+    leader_age: int = 0
+    """Ticks since the leader state used this tick was sent."""
+    leader_losses: int = 0
     field_obstacles: list[Finite] = []
     field_formation: list[Finite] = []
     field_total: list[Finite] = []
@@ -233,9 +243,19 @@ class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
     v_min: Finite
     omega_max: Positive
     params: dict[str, Finite | bool] = {}
+    faults: list[FaultRule] = []
     scenario_text: str = ""
     metadata: dict[str, str] = {}
     """What the recorder writes as run metadata (mode, phases, ...)."""
+
+
+class Event(Message, frozen=True, kw_only=True, tag="event"):
+    """``run/event``: something an observer should know (a process fault, a loss, ...)."""
+
+    t_s: NonNegative
+    text: str
+    level: Literal["info", "warning", "error"] = "info"
+    source: str = "supervisor"
 
 
 class Control(Message, frozen=True, kw_only=True, tag="control"):
@@ -253,7 +273,8 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
 
 AnyMessage = (
     WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control
+    | Event
 )
 MESSAGE_TYPES: tuple[type[Message], ...] = (
-    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig, Control,
+    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig, Control, Event,
 )

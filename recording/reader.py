@@ -24,6 +24,21 @@ from protocol.messages import RunConfig
 from recording.records import ArchitectureRecord, TruthRecord
 
 
+class LinkCounters(msgspec.Struct):
+    """The counters of a Diag message (the rest of it is not needed here)."""
+
+    robot: int
+    tick: int
+    received: int = 0
+    stale: int = 0
+    malformed: int = 0
+    dropped: int = 0
+    delayed: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    leader_losses: int = 0
+
+
 class RecordingError(ValueError):
     """A file that is not a readable recording of a run."""
 
@@ -47,6 +62,9 @@ class Recording:
     architectures: list[ArchitectureRecord] = field(default_factory=list)
     complete: bool = False
     publish_span_ns: tuple[int, int] = (0, 0)
+    last_diag: dict[int, LinkCounters] = field(default_factory=dict)
+    """Each robot's last diagnostic counters (what its links saw)."""
+    events: list[str] = field(default_factory=list)
 
     @property
     def config(self) -> RunConfig:
@@ -106,6 +124,7 @@ def read_recording(path: str | Path) -> Recording:
     first, last = 0, 0
     truth_decoder = msgspec.json.Decoder(TruthRecord)
     architecture_decoder = msgspec.json.Decoder(ArchitectureRecord)
+    counters_decoder = msgspec.json.Decoder(LinkCounters)
     for item in iter_messages(path):
         if isinstance(item, Metadata):
             result.metadata[item.name] = dict(item.metadata)
@@ -116,6 +135,9 @@ def read_recording(path: str | Path) -> Recording:
             result.truths.append(truth_decoder.decode(item.data))
         elif item.topic == "/team/architecture":
             result.architectures.append(architecture_decoder.decode(item.data))
+        elif item.topic.endswith("/diag"):
+            counters = counters_decoder.decode(item.data)
+            result.last_diag[counters.robot] = counters
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"

@@ -33,7 +33,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
-from protocol.messages import Cmd, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
+from protocol.messages import Cmd, Event, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
 from recording import scene
 from recording.records import (
     ArchitectureRecord,
@@ -93,7 +93,12 @@ class Recorder:
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
         self.live = LiveView(live_port) if live_port is not None else None
-        self._write_metadata(config.scenario_text, config.metadata, faults or {})
+        faults = faults or {f"link {k}": rule.describe() for k, rule in enumerate(config.faults)}
+        self._write_metadata(config.scenario_text, config.metadata, faults)
+        self._marks = sorted(
+            [(round(r.from_s / config.dt), f"fault on: {r.describe()}") for r in config.faults] +
+            [(round(r.until_s / config.dt), f"fault off: {r.describe()}") for r in config.faults
+             if r.until_s < 1e11])
         self._write_architecture(0.0, config.formation, config.relations)
         self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
                         f"{len(config.robots)} robots")
@@ -188,6 +193,9 @@ class Recorder:
             self._pending.append(message)
         elif isinstance(message, WorldMap):
             self._map = message
+        elif isinstance(message, Event):
+            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(message.level, LogLevel.Error)
+            self.event(message.t_s, message.text, level, message.source)
 
     _now = 0.0
     _map: WorldMap | None = None
@@ -203,6 +211,8 @@ class Recorder:
     def _on_truth(self, truth: Truth) -> None:
         t = truth.t_s
         self._now = t
+        while self._marks and self._marks[0][0] <= truth.tick:
+            self.event(t, self._marks.pop(0)[1], LogLevel.Warning, "faults")
         for command in [c for c in self._pending if c.tick <= truth.tick]:
             self._pending.remove(command)
             if command.relations is not None:

@@ -81,7 +81,9 @@ class WorldProcess:
         for tick in range(ticks + 1):
             with self.bus.lock:
                 self.world.begin_tick()
-            if tick == ticks:
+            if tick == ticks:  # let the agents answer the last tick too, then end
+                with self.ready:
+                    self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
                 break
             if self.realtime:
                 delay = start + (tick + 1) * dt / self.speed - time.monotonic()

@@ -75,6 +75,10 @@ def strategy_for(t: mi.Type) -> st.SearchStrategy[Any]:
     if isinstance(t, mi.StructType):
         fields = {f.name: strategy_for(f.type) for f in t.fields if f.name != "schema"}
         return st.builds(t.cls, **fields)
+    if isinstance(t, mi.DataclassType):  # FaultRule: valid values only (its __post_init__ checks)
+        probability = st.floats(min_value=0.0, max_value=1.0)
+        return st.builds(t.cls, drop=probability, duplicate=probability,
+                         latency=st.floats(min_value=0.0, max_value=100.0))
     raise TypeError(f"no strategy for field type {t!r}: extend tests/protocol/test_codec.py")
 
 
@@ -103,6 +107,9 @@ def sample_for(t: mi.Type) -> Any:
         return {sample_for(t.key_type): sample_for(t.value_type)}
     if isinstance(t, mi.StructType):
         return t.cls(**{f.name: sample_for(f.type) for f in t.fields if f.name != "schema"})
+    if isinstance(t, mi.DataclassType):
+        return t.cls(**{f.name: sample_for(f.type) for f in t.fields
+                        if f.name not in ("from_s", "until_s")})
     raise TypeError(f"no sample for field type {t!r}: extend tests/protocol/test_codec.py")
 
 
