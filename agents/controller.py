@@ -168,8 +168,8 @@ def decide(
     regime: Literal["leader", "formation", "obstacle"]
     if relation.leader is None:
         drive, regime = target_drive(obs, p), "leader"
-    elif obs.leader is None:
-        drive, regime = FormationDrive(0.0, obs.phi, 0.0), "formation"
+    elif obs.leader is None or relation.kind is None:  # nothing known of the leader, or told
+        drive, regime = FormationDrive(0.0, obs.phi, 0.0), "formation"  # to stop: hold still
     else:
         drive, regime = follower_drive(obs, relation, obs.leader, p), "formation"
 

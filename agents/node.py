@@ -10,9 +10,10 @@ and to its current leader's state only.
 Leader loss: a leader whose liveliness token is gone, or from whom nothing
 has been delivered for ``leader_timeout_s``, is lost.  Policy
 ``reattach_on_leader_loss`` (default): follow the lost leader's own leader
-with the same relation (if the team leader is lost, lead the team to the
-target); otherwise stop safely (v = 0, heading held).  When the lost leader is
-heard again the follower returns to its assigned relation.
+with the same relation; if the team leader is lost, its lowest-numbered
+surviving follower leads the team to the target and the others follow that
+one.  Otherwise (policy off) stop safely (v = 0, heading held).  When the lost
+leader is heard again the follower returns to its assigned relation.
 """
 
 from __future__ import annotations
@@ -22,9 +23,10 @@ import math
 import threading
 import time
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
+from msgspec.structs import replace
 
 from agents.controller import LeaderState, Observation, SensorModel, decide
 from agents.field import heading_field, phi_grid
@@ -137,14 +139,23 @@ class AgentNode:
             return relation
         if not self.params.reattach_on_leader_loss:
             return replace(relation, kind=None)  # stop safely
+        gone = self.lost | self.silent
         leader: int | None = relation.leader
         seen = {self.id}
-        while leader is not None and leader in self.lost | self.silent and leader not in seen:
+        last = relation.leader
+        while leader is not None and leader in gone and leader not in seen:
             seen.add(leader)
+            last = leader
             leader = self.team[leader].leader
-        if leader is None or leader in seen:
-            return Relation(robot=self.id)  # the team leader is gone: lead the team
-        return replace(relation, leader=leader)
+        if leader is not None and leader not in seen:
+            return replace(relation, leader=leader)
+        # the team leader is gone: its lowest-numbered surviving follower leads the team,
+        # the others follow that one with their own relation (every agent computes the same)
+        heirs = sorted(r.robot for r in self.team.values()
+                       if r.leader == last and r.robot not in gone)
+        if not heirs or heirs[0] == self.id:
+            return Relation(robot=self.id)
+        return replace(relation, leader=heirs[0])
 
     # --- callbacks --------------------------------------------------------------
 
@@ -176,6 +187,7 @@ class AgentNode:
         if leader is not None and leader not in self._leader_subs:
             self._improvised.add(leader)
         self._follow(leader)
+        self._try_step()  # a sense may be waiting for the leader that just died
 
     def on_sense(self, key: str, payload: bytes) -> None:
         self.stats.messages += 1
@@ -249,6 +261,8 @@ class AgentNode:
         ready, state = inbox.view(tick)
         if not ready and leader in self._improvised:  # taken on by the loss policy just now:
             return True, None  # its state of this tick may have gone out before we subscribed
+        if ready and state is not None:
+            self._improvised.discard(leader)
         return ready, state if isinstance(state, State) else None
 
     def _check_silence(self, leader: int, state: State | None, tick: int) -> None:

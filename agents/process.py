@@ -8,6 +8,7 @@ SIGTERM / Ctrl-C).  It subscribes to its own keys and its leader's state only.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import sys
@@ -62,7 +63,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             except CodecError:
                 node.stats.malformed += 1
 
+        def on_liveliness(key: str, alive: bool) -> None:
+            with contextlib.suppress(ValueError):
+                node.on_liveliness(int(key.rsplit("/", 1)[1]), alive)
+
         bus.subscribe(keys.control(), on_control)
+        bus.watch_liveliness(keys.alive("robot", "*"), on_liveliness)
         bus.declare_token(keys.alive("robot", args.id))
         while not done.wait(0.5):
             pass

@@ -101,14 +101,21 @@ def run_scenario(
 
 
 def progress_printer(scenario: Scenario, quiet: bool) -> Callable[[int, int], None]:
+    """Progress on stderr: one line redrawn on a terminal, a line per 10 sim seconds otherwise."""
     started = time.perf_counter()
+    terminal = sys.stderr.isatty()
+    shown = {"tick": -1}
 
     def show(tick: int, total: int) -> None:
-        if quiet:
+        if quiet or tick == shown["tick"]:
             return
+        if not terminal and tick // round(10 / scenario.dt) == shown["tick"] // round(10 / scenario.dt):
+            return
+        shown["tick"] = tick
         elapsed = time.perf_counter() - started
         rate = tick / elapsed if elapsed > 0 else 0.0
-        print(f"\r  t = {tick * scenario.dt:7.1f} / {scenario.duration_s:.0f} s sim"
-              f"  ({rate:,.0f} ticks/s)", end="", file=sys.stderr, flush=True)
+        text = f"  t = {tick * scenario.dt:7.1f} / {scenario.duration_s:.0f} s sim  ({rate:,.0f} ticks/s)"
+        print(f"\r{text}" if terminal else text, end="" if terminal else "\n", file=sys.stderr,
+              flush=True)
 
     return show

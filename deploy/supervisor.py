@@ -28,10 +28,10 @@ from agents.params import Params
 from deploy.report import report
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
-from deploy.scenario import Scenario
+from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, WorldTick
+from protocol.messages import Control, Event, WorldTick
 from protocol.transport import free_tcp_endpoint, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 
@@ -100,6 +100,10 @@ class Supervisor:
         self.alive: set[str] = set()
         self.changed = threading.Condition(self.bus.lock)
         self.tick = 0
+        self.killed: set[int] = set()
+        self.started = False
+        self._changes: list[tuple[str, bool]] = []
+        self._resend_schedule = False
         self._logs = tempfile.TemporaryDirectory(prefix="formations-")
         payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: payload)
@@ -109,6 +113,7 @@ class Supervisor:
     def _on_liveliness(self, key: str, alive: bool) -> None:
         name = key[len(self.keys.alive("")):].strip("/")
         (self.alive.add if alive else self.alive.discard)(name)
+        self._changes.append((name, alive))
         self.changed.notify_all()
 
     def _on_tick(self, key: str, payload: bytes) -> None:
@@ -135,7 +140,7 @@ class Supervisor:
         """Raise for the first child that exited with an error (exit 0 is a finished child)."""
         for child in self.children:
             code = child.process.poll()
-            if code is not None and code != 0:
+            if code is not None and code != 0 and child.process.pid not in self.killed:
                 raise SupervisorError(
                     f"{child.name} (pid {child.process.pid}) exited with status {code}:\n"
                     f"{child.error_tail() or '(no output)'}")
@@ -164,13 +169,64 @@ class Supervisor:
         for command in schedule(self.scenario):
             self.bus.publish(self.keys.team_command(), encode(command))
         self.bus.publish(self.keys.control(), encode(Control(action="start")))
+        self.started = True
+
+    def event(self, text: str, level: str = "info") -> None:
+        """A line on the recording's /events, at the current sim time."""
+        self.announce(f"  {text}")
+        self.bus.publish(self.keys.event(), encode(Event(
+            t_s=self.tick * self.config.dt, text=text, level=level)))  # type: ignore[arg-type]
+
+    def _agent(self, robot: int) -> Child | None:
+        return next((c for c in reversed(self.children) if c.name == f"agent {robot}"), None)
+
+    def _process_fault(self, fault: ProcessFault) -> None:
+        child = self._agent(fault.robot)
+        if child is None:
+            return
+        if fault.action == "kill" and child.process.poll() is None:
+            child.process.send_signal(signal.SIGKILL)
+            child.process.wait()
+            self.killed.add(child.process.pid)
+            self.event(f"killed agent {fault.robot} (pid {child.process.pid}, SIGKILL)", "warning")
+        elif fault.action == "freeze" and child.process.poll() is None:
+            child.process.send_signal(signal.SIGSTOP)
+            self.event(f"froze agent {fault.robot} (pid {child.process.pid}, SIGSTOP)", "warning")
+        elif fault.action == "resume" and child.process.poll() is None:
+            child.process.send_signal(signal.SIGCONT)
+            self.event(f"resumed agent {fault.robot} (pid {child.process.pid}, SIGCONT)")
+        elif fault.action == "restart":
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGKILL)
+                child.process.wait()
+                self.killed.add(child.process.pid)
+            self._spawn(f"agent {fault.robot}", "agents", [
+                "--run", self.run, "--id", str(fault.robot), "--mode", self.mode])
+            self.event(f"restarted agent {fault.robot}")
+            self._resend_schedule = True
+
+    def _on_liveliness_change(self, name: str, alive: bool) -> None:
+        if name.startswith("robot/") and self.started:
+            self.event(f"{name.replace('/', ' ')} {'appeared' if alive else 'is gone'}",
+                       "info" if alive else "warning")
 
     def wait(self, progress: Callable[[int, int], None] | None = None) -> None:
         world = next(c for c in self.children if c.name == "world")
         recorder = next(c for c in self.children if c.name == "recorder")
         last_shown = 0.0
+        faults = list(self.scenario.process_faults)
         while world.process.poll() is None:
             self._check_children()
+            while faults and self.tick * self.config.dt >= faults[0].at_s:
+                self._process_fault(faults.pop(0))
+            with self.bus.lock:
+                changes, self._changes = self._changes, []
+            for name, alive in changes:
+                self._on_liveliness_change(name, alive)
+                if alive and self._resend_schedule and name.startswith("robot/"):
+                    for command in schedule(self.scenario):  # a rejoining agent needs them
+                        self.bus.publish(self.keys.team_command(), encode(command))
+                    self._resend_schedule = False
             if progress is not None and time.monotonic() - last_shown > 0.5:
                 progress(self.tick, self.scenario.ticks)
                 last_shown = time.monotonic()

@@ -7,8 +7,8 @@
 The rule for a silent agent: in lockstep, a robot whose agent sent no command
 for a tick stops (v = 0, omega = 0) for that tick.  In realtime, the robot
 keeps the freshest command it has for up to ``hold_ticks`` ticks, then stops.
-A robot whose process died (its liveliness token is gone) stops and is no
-longer waited for.
+A robot whose process died (its liveliness token is gone) stops where it is; its
+body stays in the arena (others sense it and collide with it); it is no longer waited for.
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ class WorldNode:
         t_s = self.t_s
         if self.tick == 0:
             self.bus.publish(self.keys.world_map(), encode(self.config.world))
-        ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng, self.alive)
+        ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng)
         self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
         self.bus.publish(self.keys.truth(), encode(Truth(
             tick=self.tick, t_s=t_s,
@@ -168,7 +168,7 @@ class WorldNode:
                 self.v[i] = min(max(cmd.v, cfg.v_min), cfg.v_max)
                 self.omega[i] = min(max(cmd.omega, -cfg.omega_max), cfg.omega_max)
         moved = step_unicycle(self.poses, self.v, self.omega, self.dt)
-        self.poses, contacts = resolve_collisions(moved, self.radii, self.arena, self.alive)
+        self.poses, contacts = resolve_collisions(moved, self.radii, self.arena)
         self.contacts = [contact_message(c) for c in contacts]
         self.tick += 1
 
