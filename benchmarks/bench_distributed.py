@@ -365,12 +365,12 @@ def lockstep_table(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -
 
 
 def cpu_text(runs: list[DistRun]) -> str:
-    """Median cores by role during the run; 'machine' is every process on the machine, ours or not."""
+    """Median cores by role during the run; 'others': the rest of the machine's busy time (not this run's)."""
     roles = ("world", "agent", "recorder", "supervisor")
     c = {k: median(r.cores.get(k, 0.0) for r in runs) for k in (*roles, "machine")}
     ours = sum(c[k] for k in roles)
     return (f"world {c['world']:.2f} agents {c['agent']:.2f} recorder {c['recorder']:.2f} "
-            f"router+sup {c['supervisor']:.2f} = {ours:.2f} of machine {c['machine']:.2f}")
+            f"router+sup {c['supervisor']:.2f} = {ours:.2f}; others {max(0.0, c['machine'] - ours):.2f}")
 
 
 def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float) -> None:
@@ -378,6 +378,8 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
     print("ticks/s: summary wall_s (supervisor: start -> world and recorder done, incl. ~0.35 s recorder")
     print("grace); clock: first -> last truth as the recorder received them (the world's own pace).")
     print("start-up: run_distributed call -> run start; call-wall: whole call minus wall_s (adds stop+report).")
+    print("CPU: cores each role used from run start to the world's end (/proc); others: the rest of the machine's")
+    print("busy time meanwhile (other work on this shared host). msg/tick: bus messages recorded per tick.")
     print(f"{'scenario':16} {'variant':31} {'runs':>4} {'ticks':>5} {'ticks/s':>8} {'clock':>7} "
           f"{'start-up':>8} {'call-wall':>9} {'msg/tick':>8}  CPU cores during the run")
     for title, scenario, rows in tables:

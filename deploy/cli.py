@@ -33,6 +33,28 @@ def _override(text: str) -> tuple[str, float | bool]:
         raise argparse.ArgumentTypeError(f"--set {name}: {value!r} is not a number") from None
 
 
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from datetime import datetime
+
+    from deploy.sweep import render_table, sweep
+
+    name = load_scenario(args.scenario).name
+    out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
+    outcomes, csv_path, pngs = sweep(args.scenario, args.latency, args.drop, args.seeds,
+                                     compensation, out, args.jobs, args.quiet)
+    print(render_table(outcomes))
+    print(f"{len(outcomes)} runs: {out}/ ({csv_path.name}, {', '.join(p.name for p in pngs)})")
+    return 0
+
+
 def _pair(text: str) -> tuple[float, float]:
     try:
         a, b = (float(v) for v in text.split(","))
@@ -122,6 +144,22 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("recording", type=Path, metavar="RUN.mcap")
     ren.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: next to the file)")
 
+    sw = sub.add_parser("sweep", help="run a grid of link-fault levels and plot the outcome",
+                        description="Run SCENARIO in-process (deterministic) for every latency x "
+                                    "drop x seed (x compensation), in parallel; write one MCAP per "
+                                    "run, sweep.csv and PNG plots.")
+    sw.add_argument("scenario", help="a scenario name or file")
+    sw.add_argument("--latency", type=_floats, default=[0.0], metavar="L,...",
+                    help="link latencies in ticks (default 0)")
+    sw.add_argument("--drop", type=_floats, default=[0.0], metavar="P,...",
+                    help="drop probabilities (default 0)")
+    sw.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds 1..N (default 3)")
+    sw.add_argument("--compensate", choices=["off", "on", "both"], default="off",
+                    help="latency compensation in the followers (default off)")
+    sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
+    sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
+    sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
@@ -188,6 +226,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _report(args)
         if args.command == "render":
             return _render(args)
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "scenarios":
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")

@@ -44,6 +44,8 @@ class PhaseResult:
     on_time: bool
     final_error_m: float
     max_error_after_settle_m: float | None
+    steady_error_m: float
+    """Mean team error E(t) over the phase's last 10 s (or all of it, if shorter)."""
 
     def as_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -124,6 +126,7 @@ def measure_phase(
                                         or settling_s <= spec.converge_within_s),  # type: ignore[operator]
         final_error_m=float(team_error[-1]),
         max_error_after_settle_m=None if settle is None else float(team_error[settle:].max()),
+        steady_error_m=float(team_error[-max(1, int(round(10.0 / dt))):].mean()),
     )
 
 
