@@ -161,7 +161,8 @@ def plot(outcomes: Sequence[Outcome], out_dir: Path, title: str) -> list[Path]:
     axes[0, 0].legend(fontsize=8)
     figure.suptitle(f"{title}: formation keeping against link faults (mean over seeds)")
     path = out_dir / "sweep.png"
-    FigureCanvasAgg(figure).print_png(str(path))
+    FigureCanvasAgg(figure)
+    figure.savefig(path, dpi=110)
     settle = Figure(figsize=(7, 4.5), layout="constrained")
     ax = settle.subplots()
     for k, lat in enumerate(latencies):
@@ -177,7 +178,8 @@ def plot(outcomes: Sequence[Outcome], out_dir: Path, title: str) -> list[Path]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     settle_path = out_dir / "settling.png"
-    FigureCanvasAgg(settle).print_png(str(settle_path))
+    FigureCanvasAgg(settle)
+    settle.savefig(settle_path, dpi=110)
     return [path, settle_path]
 
 
