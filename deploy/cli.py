@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from agents.params import Params, parameter_table
+from deploy.netns import NetnsError
 from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
@@ -97,6 +98,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="realtime: sim seconds per wall second (default 1)")
     run.add_argument("--topology", choices=["router", "peer"], default="router",
                      help="router (default): every process a client of one router; peer: a mesh")
+    run.add_argument("--netns", type=float, nargs="?", const=0.0, metavar="LOSS",
+                     help="every process in its own network namespace (root; iproute2, nftables), "
+                          "optionally with this packet loss on every link, e.g. --netns 0.1")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                      help="use the Zenoh router at ENDPOINT instead of starting one")
     run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
@@ -193,7 +197,8 @@ def _run(args: argparse.Namespace) -> int:
                 extra_args={"agent": args.agent_arg,
                             "recorder": [] if args.live is None else ["--live", str(args.live)],
                             "world": [*args.world_arg, "--speed", str(args.speed)]},
-                progress=progress_printer(scenario, args.quiet), topology=args.topology)
+                progress=progress_printer(scenario, args.quiet), topology=args.topology,
+                netns_loss=args.netns)
     finally:
         if not args.quiet:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -244,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ScenarioError, RecordingError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return 2
-    except SupervisorError as error:
+    except (SupervisorError, NetnsError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # e.g. `formations run --json | head`

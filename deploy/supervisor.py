@@ -21,10 +21,12 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents.params import Params
+from deploy.netns import NetworkNamespaces
 from deploy.report import report
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
@@ -79,10 +81,12 @@ class Supervisor:
     def __init__(self, scenario: Scenario, params: Params, mode: str, out: Path,
                  connect: Sequence[str] = (), paper_literal: bool = False,
                  extra_args: dict[str, list[str]] | None = None,
-                 announce: Callable[[str], None] | None = None, topology: str = "router") -> None:
+                 announce: Callable[[str], None] | None = None, topology: str = "router",
+                 testbed: NetworkNamespaces | None = None) -> None:
         if topology not in ("router", "peer"):
             raise ValueError(f"topology must be 'router' or 'peer', got {topology!r}")
         self.topology = topology
+        self.testbed = testbed
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
         self.keys = Keys(self.run)
@@ -91,6 +95,10 @@ class Supervisor:
         if connect:
             self.endpoints = list(connect)
             self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
+        elif testbed is not None:  # the router on the bridge, every child in its namespace
+            port = free_tcp_endpoint().rsplit(":", 1)[1]
+            self.endpoints = [f"tcp/{testbed.router_address}:{port}"]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
         else:
             self.endpoints = [free_tcp_endpoint()]
             self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
@@ -127,6 +135,8 @@ class Supervisor:
         if self.topology == "peer":  # a mesh: peers link directly by gossip, the router idles
             transport += ["--zmode", "peer"]
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
+        if self.testbed is not None:
+            argv = self.testbed.prefix(name) + argv
         log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
         with open(log_path, "wb") as log_file:
             process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log_file,
@@ -259,21 +269,29 @@ def run_distributed(
     connect: Sequence[str] = (), paper_literal: bool = False,
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int, int], None] | None = None, topology: str = "router",
-    announce: Callable[[str], None] | None = None,
+    announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
 ) -> RunResult:
-    """Run a scenario with one OS process per robot; measure from the recording."""
+    """Run a scenario with one OS process per robot; measure from the recording.
+
+    ``netns_loss``: run every process in its own network namespace, with that
+    packet loss on every namespace's outgoing link (deploy/netns.py).
+    """
     out = out or default_out(scenario)
     out.parent.mkdir(parents=True, exist_ok=True)
-    supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
-                            announce=announce, topology=topology)
-    try:
-        with sigterm_exits():
-            supervisor.start()
-            started = time.perf_counter()
-            supervisor.wait(progress)
-            wall_s = time.perf_counter() - started
-    finally:
-        supervisor.stop()
+    with ExitStack() as stack:
+        testbed = None
+        if netns_loss is not None:
+            testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss))
+        supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
+                                announce=announce, topology=topology, testbed=testbed)
+        try:
+            with sigterm_exits():
+                supervisor.start()
+                started = time.perf_counter()
+                supervisor.wait(progress)
+                wall_s = time.perf_counter() - started
+        finally:
+            supervisor.stop()
     summary = report(out)
     summary.update(mode=mode, wall_s=round(wall_s, 4), out=str(out), processes=len(supervisor.children))
     return RunResult(summary, out)

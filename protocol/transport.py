@@ -43,6 +43,10 @@ def zenoh_config(
     config.insert_json5("transport/link/tx/keep_alive", "4")
     if connect:
         config.insert_json5("connect/endpoints", json.dumps(connect))
+        # keep trying for a while: on a lossy link the first handshake may be lost
+        config.insert_json5("connect/timeout_ms", "15000")
+        config.insert_json5("connect/retry",
+                            "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}")
     if listen:
         config.insert_json5("listen/endpoints", json.dumps(listen))
     elif mode != "client":
