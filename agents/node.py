@@ -101,6 +101,8 @@ class AgentNode:
             bus.subscribe(keys.team_command(), self.on_command),
         ]
         self._follow(self.relation.leader)
+        if diagnostics:  # declares the diag publisher now, so its matching status is known early
+            bus.has_subscribers(keys.diag(robot_id))
 
     # --- wiring -----------------------------------------------------------------
 
@@ -334,7 +336,7 @@ class AgentNode:
         self.v = decision.v_next
         self.bus.publish(self.keys.cmd(self.id), encode(Cmd(
             tick=sense.tick, robot=self.id, v=decision.v_next, omega=decision.omega)))
-        if self.diagnostics:
+        if self.diagnostics and self.bus.has_subscribers(self.keys.diag(self.id)):
             compute_us = (time.perf_counter() - started) * 1e6
             f_obstacles, f_formation = heading_field(decision, self._phi_grid)
             link = self.link

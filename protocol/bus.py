@@ -32,6 +32,9 @@ class Bus(Protocol):
     def close(self) -> None:
         """Release the bus; no callback runs after this returns."""
 
+    def has_subscribers(self, key: str) -> bool:
+        """Whether anything would receive a message published on ``key`` (to skip unobserved work)."""
+
 
 class _InProcessSubscription:
     def __init__(self, bus: InProcessBus, key_expr: str, callback: Callback) -> None:
@@ -95,6 +98,9 @@ class InProcessBus:
                     count += 1
         self.delivered += count
         return count
+
+    def has_subscribers(self, key: str) -> bool:
+        return bool(self._route(key))
 
     @property
     def pending(self) -> int:

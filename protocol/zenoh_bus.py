@@ -55,6 +55,16 @@ class ZenohBus:
             self._publishers[key] = publisher
         publisher.put(payload)
 
+    def has_subscribers(self, key: str) -> bool:
+        """Zenoh's matching status of the key's publisher (declared on first use)."""
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
+            self._publishers[key] = publisher
+        status: Any = publisher.matching_status
+        return bool(status.matching)
+
     def subscribe(self, key_expr: str, callback: Callback) -> ZenohSubscription:
         def deliver(sample: zenoh.Sample) -> None:
             with self.lock:
