@@ -152,7 +152,11 @@ def role(name: str) -> str:
 
 class Watch:
     """PIDs from the supervisor's announcements; CPU (and PSS) sampled while the world runs;
-    SIGTERM to the world (by PID) if the ticks stop advancing or the run overstays."""
+    SIGTERM to the world (by PID) if the run crawls (fewer than ``STALL_TICKS`` ticks in
+    ``stall_s``: longer than the world's 5 s tick timeout, so a run that loses one message and
+    times out once carries on) or overstays its deadline."""
+
+    STALL_TICKS = 10
 
     ANNOUNCED = re.compile(r"started (.+?) \(pid (\d+)\)")
 
@@ -162,7 +166,8 @@ class Watch:
         self.pids: dict[str, int] = {}
         self.called = time.perf_counter()
         self.started: float | None = None  # the first progress call: the run's start
-        self.last_tick, self.last_change = -1, 0.0
+        self.last_tick = -1
+        self.history: list[tuple[float, int]] = []  # (time, tick) of every progress call
         self.base_cpu: dict[str, float] = {}
         self.last_cpu: dict[str, float] = {}
         self.self_cpu: tuple[float, float] = (0.0, 0.0)
@@ -189,8 +194,8 @@ class Watch:
                 self.self_cpu = (time.process_time(), time.process_time())
                 self.machine = (machine_busy_s(), machine_busy_s())
                 self.window = (now, now)
-            if tick != self.last_tick:
-                self.last_tick, self.last_change = tick, now
+            self.last_tick = tick
+            self.history.append((now, tick))
 
     def _kill_world(self, why: str) -> None:
         """SIGTERM to the world, or to the first child still running: the supervisor then fails and stops all."""
@@ -226,8 +231,10 @@ class Watch:
                     self.window = (self.window[0], now)
                 world_alive = world is not None and cpu_seconds(world) is not None
                 if self.killed is None:
-                    if self.started is not None and world_alive and now - self.last_change > self.stall_s:
-                        self._kill_world(f"no tick for {self.stall_s:.0f} s (stuck at tick {self.last_tick})")
+                    before = [t for at, t in self.history if at <= now - self.stall_s]
+                    if world_alive and before and self.last_tick - before[-1] < self.STALL_TICKS:
+                        self._kill_world(f"under {self.STALL_TICKS} ticks in {self.stall_s:.0f} s "
+                                         f"(at tick {self.last_tick})")
                     elif now - self.called > self.deadline_s:
                         self._kill_world(f"run longer than {self.deadline_s:.0f} s")
 
@@ -298,7 +305,7 @@ def recording_facts(path: Path, run: DistRun) -> None:
 
 def distributed(scenario: Scenario, out: Path, *, mode: str = "lockstep", topology: str = "router",
                 extra: dict[str, list[str]] | None = None, memory: bool = False,
-                stall_s: float = 4.0) -> DistRun:
+                stall_s: float = 12.0) -> DistRun:
     deadline = 120.0 + 2.0 * len(scenario.robots) + 3.0 * scenario.duration_s
     watch = Watch(stall_s=stall_s, deadline_s=deadline, memory=memory, interval_s=1.0 if memory else 0.25)
     run = DistRun()
@@ -380,13 +387,15 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
     print("start-up: run_distributed call -> run start; call-wall: whole call minus wall_s (adds stop+report).")
     print("CPU: cores each role used from run start to the world's end (/proc); others: the rest of the machine's")
     print("busy time meanwhile (other work on this shared host). msg/tick: bus messages recorded per tick.")
-    print(f"{'scenario':16} {'variant':31} {'runs':>4} {'ticks':>5} {'ticks/s':>8} {'clock':>7} "
-          f"{'start-up':>8} {'call-wall':>9} {'msg/tick':>8}  CPU cores during the run")
+    print("t/o: world tick timeouts (5 s each: a lost message), summed over the runs; range: min-max ticks/s.")
+    print(f"{'scenario':16} {'variant':31} {'runs':>4} {'ticks':>5} {'ticks/s':>8} {'range':>9} {'clock':>6} "
+          f"{'t/o':>3} {'start-up':>8} {'call-wall':>9} {'msg/tick':>8}  CPU cores during the run")
     for title, scenario, rows in tables:
         for row in rows:
             if row.inprocess:
+                span = f"{min(row.inprocess):.0f}-{max(row.inprocess):.0f}"
                 print(f"{title:16} {row.label:31} {len(row.inprocess):4d} {scenario.ticks:5d} "
-                      f"{median(row.inprocess):8,.0f} {'':7} {'-':>8} {'-':>9} {'':8}  (one process)")
+                      f"{median(row.inprocess):8,.0f} {span:>9} {'':6} {'':3} {'-':>8} {'-':>9} {'':8}  (one process)")
                 continue
             ok = row.ok()
             if not ok:
@@ -396,8 +405,11 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
                 continue
             cpu = cpu_text(ok)
             failed = f" ({len(row.runs) - len(ok)} failed)" if len(ok) < len(row.runs) else ""
+            span = f"{min(r.rate for r in ok):.0f}-{max(r.rate for r in ok):.0f}"
+            timeouts = sum(r.control.timeouts for r in ok if r.control is not None)
             print(f"{title:16} {row.label:31} {len(ok):4d} {scenario.ticks:5d} "
-                  f"{median(r.rate for r in ok):8,.0f} {median(r.clock_rate for r in ok):7,.0f} "
+                  f"{median(r.rate for r in ok):8,.0f} {span:>9} {median(r.clock_rate for r in ok):6,.0f} "
+                  f"{timeouts:3d} "
                   f"{median(r.startup_s for r in ok):7.2f}s {median(r.call_s - r.wall_s for r in ok):8.2f}s "
                   f"{median(r.messages_per_tick for r in ok):8.0f}  {cpu}{failed}")
     print("Latency bound (lockstep critical path: sense -> L leader states -> last cmd = L + 2 one-way")
@@ -545,7 +557,8 @@ def print_ping_pong(table: list[tuple[str, float, float]], rounds: int, passes: 
 
 @dataclass
 class RealtimeRow:
-    """One team size and variant: one run if it clearly holds, else up to ``repeats`` (judged on medians)."""
+    """One team size and variant: one run if it clearly holds, two if both clearly fail, else up to
+    ``repeats``; judged on the medians."""
 
     n: int
     variant: str
@@ -571,6 +584,16 @@ class RealtimeRow:
     def holds(self) -> bool:
         return len(self.ok()) == len(self.runs) > 0 and self.clock >= HOLD_RATE and self.missed < HOLD_MISSED
 
+    def clearly_fails(self, run: DistRun) -> bool:
+        return run.failure is not None or run.clock_rate < 18.0 or not self.missed_fraction(run) < 0.03
+
+    def settled(self, repeats: int) -> bool:
+        """Enough runs: one that clearly holds, two that both clearly fail, or ``repeats``."""
+        if not self.runs:
+            return False
+        return (len(self.runs) >= repeats or self.verdict == "holds"
+                or (len(self.runs) >= 2 and all(self.clearly_fails(r) for r in self.runs)))
+
     @property
     def verdict(self) -> str:
         """'holds' or 'fails' when clear, else 'borderline' (worth another run)."""
@@ -586,7 +609,7 @@ def realtime_ladder(sizes: list[int], repeats: int, tmp: Path) -> list[RealtimeR
 
     def one(n: int, variant: str, extra: dict[str, list[str]] | None) -> RealtimeRow:
         row = RealtimeRow(n, variant)
-        while len(row.runs) < repeats and (not row.runs or row.verdict != "holds"):
+        while not row.settled(repeats):
             say(f"  realtime {n} robots, {variant}, run {len(row.runs) + 1}")
             run = distributed(column_scenario(n, 10.0), tmp / "realtime.mcap", mode="realtime", extra=extra)
             row.runs.append(run)
@@ -611,7 +634,7 @@ def realtime_ladder(sizes: list[int], repeats: int, tmp: Path) -> list[RealtimeR
 def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
     print("\n=== 3. Realtime, 20 Hz (speed 1), N-robot column 0.7 m apart, 10 s sim ===")
     print(f"holds 20 Hz: clock >= {HOLD_RATE} ticks/s and missed < {100 * HOLD_MISSED:.0f} % of robot-ticks "
-          f"(medians; a run that does not clearly hold is repeated, up to {repeats} runs).")
+          f"(medians; repeated unless 1 run clearly holds or 2 clearly fail; up to {repeats}).")
     print("clock = ticks between the first and last truth (recorder's wall clock). ticks/wall = ticks / "
           "summary wall_s, which also")
     print("holds the recorder's end grace and the agents' exit, so it reads 18-19.3 even for a perfect run.")
@@ -641,7 +664,7 @@ def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
 # --- 4. memory ----------------------------------------------------------------------------
 
 
-def print_memory(run: DistRun, scenario: Scenario) -> None:
+def print_memory(run: DistRun, scenario: Scenario, idle: dict[str, int] | None) -> None:
     print(f"\n=== 4. Memory during a distributed lockstep run ({len(scenario.robots)}-robot column, "
           f"{scenario.duration_s:.0f} s sim, router; peak of 1 s samples, MB) ===")
     if run.failure is not None:
@@ -654,17 +677,20 @@ def print_memory(run: DistRun, scenario: Scenario) -> None:
     def mb(kb: float) -> str:
         return f"{kb / 1024:7.1f}"
 
-    print(f"{'process':22} {'PSS':>7} {'RSS':>7} {'USS':>7}")
+    print(f"{'process':26} {'PSS':>7} {'RSS':>7} {'USS':>7}")
     for label, pick in (("agent (median)", statistics.median), ("agent (max)", max)):
-        print(f"{label:22} {mb(pick([a['pss'] for a in agents]))} {mb(pick([a['rss'] for a in agents]))} "
+        print(f"{label:26} {mb(pick([a['pss'] for a in agents]))} {mb(pick([a['rss'] for a in agents]))} "
               f"{mb(pick([a['uss'] for a in agents]))}")
     for name, label in (("world", "world"), ("recorder", "recorder"),
-                        ("supervisor", "supervisor (this, +router)")):
+                        ("supervisor", "supervisor (+ router)")):
         m = run.memory.get(name)
         if m is not None:
-            print(f"{label:22} {mb(m['pss'])} {mb(m['rss'])} {mb(m['uss'])}")
+            print(f"{label:26} {mb(m['pss'])} {mb(m['rss'])} {mb(m['uss'])}")
+    if idle is not None:
+        print(f"{'supervisor before the run':26} {mb(idle['pss'])} {mb(idle['rss'])} {mb(idle['uss'])}"
+              "   (imports only, alone: every library page was its own; compare RSS)")
     total = sum(m["pss"] for m in run.memory.values())
-    print(f"{'all ' + str(len(run.memory)) + ' processes':22} {mb(total)}   (sum of PSS = the run's share of RAM; "
+    print(f"{'all ' + str(len(run.memory)) + ' processes':26} {mb(total)}   (sum of PSS = the run's share of RAM; "
           f"{len(agents)} agents sampled, {run.rate:,.0f} ticks/s)")
     print("PSS splits shared pages (python, numpy, zenoh libraries) among the processes mapping them, so an "
           "agent's PSS falls as the team grows; USS is what stopping it would free.")
@@ -698,15 +724,16 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.2f} at start, repeats {repeats}")
     with tempfile.TemporaryDirectory(prefix="bench-distributed-") as name:
         tmp = Path(name)
+        memory_scenario = replace(column16, duration_s=30.0 if args.quick else 60.0)
+        idle = memory_kb("self")  # first, so that the supervisor is as fresh as a CLI run's
+        memory = timed("4. memory", lambda: distributed(memory_scenario, tmp / "memory.mcap", memory=True))
         pongs = timed("2. ping-pong", lambda: ping_pong(rounds, passes))
         tables = timed("1. lockstep", lambda: lockstep_table(cases, repeats, tmp))
         ladder = timed("3. realtime", lambda: realtime_ladder(sizes, rt_repeats, tmp))
-        memory_scenario = replace(column16, duration_s=30.0 if args.quick else 60.0)
-        memory = timed("4. memory", lambda: distributed(memory_scenario, tmp / "memory.mcap", memory=True))
     print_lockstep(tables, pongs[0][1])
     print_ping_pong(pongs, rounds, passes)
     print_realtime(ladder, rt_repeats)
-    print_memory(memory, memory_scenario)
+    print_memory(memory, memory_scenario, idle)
     print(f"\ntotal {time.perf_counter() - began:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
 
 
