@@ -404,7 +404,7 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
                       f"{'FAILED':>8}  {reason}")
                 continue
             cpu = cpu_text(ok)
-            failed = f" ({len(row.runs) - len(ok)} failed)" if len(ok) < len(row.runs) else ""
+            failed = "".join(f" [a run failed: {r.failure}]" for r in row.runs if r.failure)
             span = f"{min(r.rate for r in ok):.0f}-{max(r.rate for r in ok):.0f}"
             timeouts = sum(r.control.timeouts for r in ok if r.control is not None)
             print(f"{title:16} {row.label:31} {len(ok):4d} {scenario.ticks:5d} "
@@ -558,7 +558,9 @@ def print_ping_pong(table: list[tuple[str, float, float]], rounds: int, passes: 
 @dataclass
 class RealtimeRow:
     """One team size and variant: one run if it clearly holds, two if both clearly fail, else up to
-    ``repeats``; judged on the medians."""
+    ``repeats``; judged on the medians of the runs that completed. A run that errored (a child
+    failed, the recorder hung) says nothing about the clock: it is listed, not judged, and replaced
+    once at most."""
 
     n: int
     variant: str
@@ -582,22 +584,22 @@ class RealtimeRow:
 
     @property
     def holds(self) -> bool:
-        return len(self.ok()) == len(self.runs) > 0 and self.clock >= HOLD_RATE and self.missed < HOLD_MISSED
+        return bool(self.ok()) and self.clock >= HOLD_RATE and self.missed < HOLD_MISSED
 
     def clearly_fails(self, run: DistRun) -> bool:
-        return run.failure is not None or run.clock_rate < 18.0 or not self.missed_fraction(run) < 0.03
+        return run.clock_rate < 18.0 or not self.missed_fraction(run) < 0.03
 
     def settled(self, repeats: int) -> bool:
-        """Enough runs: one that clearly holds, two that both clearly fail, or ``repeats``."""
-        if not self.runs:
-            return False
-        return (len(self.runs) >= repeats or self.verdict == "holds"
-                or (len(self.runs) >= 2 and all(self.clearly_fails(r) for r in self.runs)))
+        """Enough runs: one that clearly holds, two that both clearly fail, or ``repeats`` completed."""
+        ok = self.ok()
+        if len(self.runs) >= repeats + 1 or len(ok) >= repeats:
+            return True
+        return bool(ok) and (self.verdict == "holds" or (len(ok) >= 2 and all(self.clearly_fails(r) for r in ok)))
 
     @property
     def verdict(self) -> str:
         """'holds' or 'fails' when clear, else 'borderline' (worth another run)."""
-        if len(self.ok()) < len(self.runs) or self.clock < 18.0 or not self.missed < 0.03:
+        if not self.ok() or self.clock < 18.0 or not self.missed < 0.03:
             return "fails"
         if self.clock >= 19.8 and self.missed < 0.002:
             return "holds"
@@ -647,13 +649,17 @@ def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
             print(f"{row.n:6d} {row.variant:10} {len(row.runs):4d} FAILED: {row.runs[0].failure}")
             continue
         cpu = cpu_text(ok)
-        per_run = " ".join(f"{100 * row.missed_fraction(r):.2f}" for r in row.runs)
+        per_run = " ".join("error" if r.failure else f"{100 * row.missed_fraction(r):.2f}" for r in row.runs)
         overruns = median(r.control.overruns if r.control else math.nan for r in ok)
         missed = median(r.control.missed if r.control else math.nan for r in ok)
         print(f"{row.n:6d} {row.variant:10} {len(row.runs):4d} {median(r.ticks for r in ok):5.0f} "
               f"{row.clock:6.2f} {median(r.rate for r in ok):10.2f} {overruns:8.0f} {missed:6.0f} "
               f"{100 * row.missed:7.2f}% {'yes' if row.holds else 'NO':>5} "
               f"{median(r.startup_s for r in ok):7.1f}s  [{per_run}]; {cpu}")
+    for row in rows:
+        for k, run in enumerate(row.runs):
+            if run.failure:
+                print(f"  error in {row.n} robots {row.variant} run {k + 1} (not judged): {run.failure}")
     held = [r.n for r in rows if r.holds and r.variant == "default"]
     held_nd = [r.n for r in rows if r.holds and r.variant == "--no-diag"]
     tried = max(r.n for r in rows)

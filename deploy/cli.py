@@ -200,7 +200,7 @@ def _run(args: argparse.Namespace) -> int:
                 progress=progress_printer(scenario, args.quiet), topology=args.topology,
                 netns_loss=args.netns)
     finally:
-        if not args.quiet:
+        if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     summary = result.summary
     print(json.dumps(summary) if args.json else render_text(summary))

@@ -216,7 +216,7 @@ class Supervisor:
             self._resend_schedule = True
 
     def _on_liveliness_change(self, name: str, alive: bool) -> None:
-        if name.startswith("robot/") and self.started:
+        if name.startswith("robot/") and self.started and self.tick < self.scenario.ticks:
             self.event(f"{name.replace('/', ' ')} {'appeared' if alive else 'is gone'}",
                        "info" if alive else "warning")
 
@@ -241,6 +241,7 @@ class Supervisor:
                 progress(self.tick, self.scenario.ticks)
                 last_shown = time.monotonic()
             time.sleep(0.05)
+        self.started = False  # the run is over: processes leaving now is no news
         self._check_children()
         try:
             recorder.process.wait(timeout=30)
