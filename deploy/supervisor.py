@@ -244,9 +244,15 @@ class Supervisor:
         self.started = False  # the run is over: processes leaving now is no news
         self._check_children()
         try:
-            recorder.process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            raise SupervisorError("the recorder did not finish within 30 s of the run's end") from None
+            recorder.process.wait(timeout=15)
+        except subprocess.TimeoutExpired:  # it missed the end (or is still draining): tell it
+            self.announce("  the recorder did not see the end within 15 s: stopping it (SIGTERM)")
+            recorder.process.send_signal(signal.SIGTERM)
+            try:
+                recorder.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                raise SupervisorError("the recorder did not finish its file within 30 s of the "
+                                      "run's end") from None
         self._check_children()
 
     def stop(self) -> None:

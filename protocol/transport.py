@@ -49,7 +49,10 @@ def zenoh_config(
                             "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}")
     if listen:
         config.insert_json5("listen/endpoints", json.dumps(listen))
-    elif mode != "client":
+    elif mode == "peer":  # peers must listen, or the others cannot link to them (and a
+        # router does not forward between peers): on loopback, a free port
+        config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    elif mode == "router":
         config.insert_json5("listen/endpoints", json.dumps([]))
     return config
 

@@ -167,3 +167,17 @@ def test_fault_rules_are_validated() -> None:
     with pytest.raises(ValueError, match="before"):
         FaultRule(from_s=5, until_s=5)
     assert json.loads(msgspec.json.encode(FaultRule()))["until_s"] == 1e12
+
+
+@pytest.mark.multiprocess
+def test_realtime_faults_are_in_milliseconds(tmp_path: Path) -> None:
+    """Realtime at 4x (a tick is 12.5 ms of wall time): 200 ms of link latency makes the
+    leader state a follower uses about 16 ticks old; drops are counted too."""
+    lag = (FaultRule(latency=200.0, drop=0.2),)
+    scenario = replace(_case("c1-column-pair"), duration_s=30, faults=lag)
+    run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "rt.mcap",
+                    extra_args={"world": ["--speed", "4"]})
+    diags = [d for d in _diags(tmp_path / "rt.mcap", 1) if d.t_s > 5]
+    ages = sorted(d.leader_age for d in diags)
+    assert 10 <= ages[len(ages) // 2] <= 30, ages[len(ages) // 2]
+    assert diags[-1].delayed > 100 and diags[-1].dropped > 50
