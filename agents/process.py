@@ -10,18 +10,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
-from types import FrameType
 
 from agents.node import AgentNode
 from agents.params import Params
 from protocol.codec import CodecError, decode
 from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
-from protocol.transport import add_transport_arguments, config_from_args
+from protocol.transport import add_transport_arguments, config_from_args, stop_on_signals
 from protocol.zenoh_bus import ZenohBus
 
 log = logging.getLogger("agent")
@@ -42,13 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format=f"agent {args.id}: %(message)s")
     keys = Keys(args.run)
-    done = threading.Event()
-
-    def stop(signum: int, frame: FrameType | None) -> None:
-        done.set()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    done = stop_on_signals()
     bus = ZenohBus(config_from_args(args))
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)

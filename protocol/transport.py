@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import socket
+import threading
 from pathlib import Path
+from types import FrameType
 
 import zenoh
 
@@ -59,6 +62,18 @@ def zenoh_config(
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig)
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM or SIGINT: a process's main loop waits on it, then closes cleanly."""
+    done = threading.Event()
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    return done
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:

@@ -9,18 +9,15 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 
 from protocol.codec import CodecError, decode
 from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
-from protocol.transport import add_transport_arguments, config_from_args
+from protocol.transport import add_transport_arguments, config_from_args, stop_on_signals
 from protocol.zenoh_bus import ZenohBus
 from recording.recorder import Recorder
 
@@ -45,13 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="recorder: %(message)s")
     keys = Keys(args.run)
-    done = threading.Event()
-
-    def stop(signum: int, frame: FrameType | None) -> None:
-        done.set()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    done = stop_on_signals()
     bus = ZenohBus(config_from_args(args))
     recorder: Recorder | None = None
     try:

@@ -6,16 +6,7 @@ from typing import Literal
 
 import msgspec
 
-from protocol.messages import Contact, Finite, NonNegative, Relation, RobotId, RobotSpec, Truth
-
-
-class TruthRobot(msgspec.Struct, frozen=True, kw_only=True):
-    id: RobotId
-    x: Finite
-    y: Finite
-    phi: Finite
-    v: Finite
-    alive: bool = True
+from protocol.messages import Contact, NonNegative, Relation, RobotId, RobotSpec, RobotTruth, Truth
 
 
 class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
@@ -23,7 +14,7 @@ class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
 
     tick: int
     t: NonNegative
-    robots: list[TruthRobot]
+    robots: list[RobotTruth]
     contacts: list[Contact] = []
     malformed: int = 0
 
@@ -49,8 +40,7 @@ class ArchitectureRecord(msgspec.Struct, frozen=True, kw_only=True):
 def truth_record(truth: Truth) -> TruthRecord:
     return TruthRecord(
         tick=truth.tick, t=truth.t_s,
-        robots=[TruthRobot(id=r.id, x=r.x, y=r.y, phi=r.phi, v=r.v, alive=r.alive)
-                for r in truth.robots],
+        robots=truth.robots,
         contacts=truth.contacts, malformed=truth.malformed)
 
 
