@@ -164,6 +164,9 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    for name, what in PROCESSES.items():
+        sub.add_parser(name, help=what[1], add_help=False)
+
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
@@ -222,7 +225,21 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+PROCESSES = {
+    "world": ("world.process", "the world process (what the supervisor starts; see --help)"),
+    "agent": ("agents.process", "one robot's process: formations agent --id N --run RUN ..."),
+    "record": ("recording.process", "the recorder process: formations record --run RUN --out F"),
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in PROCESSES:  # the processes parse their own arguments
+        import importlib
+
+        module = importlib.import_module(PROCESSES[argv[0]][0])
+        code: int = module.main(argv[1:])
+        return code
     args = _parser().parse_args(argv)
     try:
         if args.command == "run":

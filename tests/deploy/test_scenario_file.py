@@ -104,3 +104,12 @@ def test_cli_bad_file_exits_2_with_the_message(tmp_path: Path) -> None:
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "team.start" in result.stderr and "3 robots" in result.stderr
+
+
+@pytest.mark.parametrize("command", ["run", "report", "render", "sweep", "scenarios", "params",
+                                     "world", "agent", "record"])
+def test_every_command_has_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0
+    assert f"formations {command}" in capsys.readouterr().out
