@@ -40,6 +40,7 @@ from protocol.messages import (
     FIELD_SAMPLES,
     Cmd,
     Diag,
+    Event,
     Relation,
     RunConfig,
     Sense,
@@ -95,6 +96,8 @@ class AgentNode:
         self._pending: list[TeamCommand] = []
         self._seen_commands: set[int] = set()
         self._improvised: set[int] = set()
+        self._effective: Relation | None = None
+        self._assigned_then: Relation = self.relation
         """Leaders followed by the loss policy, until first heard."""
         self._subs = [
             bus.subscribe(keys.sense(robot_id), self.on_sense),
@@ -293,8 +296,9 @@ class AgentNode:
             # the assigned leader is watched even while the loss policy is in force
             self._follow(assigned)
             ready, state = self._leader_view(assigned, tick)
-            gone = assigned in self.lost or assigned in self.silent
-            if not ready and not gone:
+            # a silent leader is still waited for whenever the link schedule says its state is
+            # delivered by this tick (deterministic); only a dead one (liveliness) is not
+            if not ready and assigned not in self.lost:
                 return
             fresh = state if ready and state is not None and (
                 tick - state.tick < self._timeout_ticks()) else None
@@ -325,8 +329,33 @@ class AgentNode:
             y += state.v * math.sin(state.phi) * horizon
         return LeaderState(x, y, state.phi, state.v, self.radii[state.robot])
 
+    def _announce_policy(self, sense: Sense, relation: Relation) -> None:
+        """An /events line whenever the leader-loss policy changes whom this robot follows."""
+        before = self._effective
+        self._effective = relation
+        diverted = relation != self.relation
+        was_diverted = before is not None and before != self._assigned_then
+        self._assigned_then = self.relation
+        if before is None or (not diverted and not was_diverted):
+            return
+        if before is not None and (before.leader, before.kind) == (relation.leader, relation.kind):
+            return
+        if not diverted:
+            text = f"robot {self.id}: back to its leader {relation.leader}"
+        elif relation.leader is None:
+            text = f"robot {self.id}: its leader is lost and the team leader too; it leads the team"
+        elif relation.kind is None:
+            text = f"robot {self.id}: leader {self.relation.leader} lost; stopped (policy: stop)"
+        else:
+            text = (f"robot {self.id}: leader {self.relation.leader} lost; now follows robot "
+                    f"{relation.leader} ({relation.kind})")
+        self.bus.publish(self.keys.event(), encode(Event(
+            t_s=sense.t_s, text=text, level="warning", source=f"robot {self.id}")))
+
     def _step(self, sense: Sense, relation: Relation, leader: LeaderState | None, age: int) -> None:
         self._sense = None
+        if relation.robot == self.id:
+            self._announce_policy(sense, relation)
         started = time.perf_counter()
         obs = Observation(sense.x, sense.y, sense.phi, self.v, self.radius,
                           np.asarray(sense.ir_m, dtype=float), sense.target, leader)

@@ -181,3 +181,17 @@ def test_realtime_faults_are_in_milliseconds(tmp_path: Path) -> None:
     ages = sorted(d.leader_age for d in diags)
     assert 10 <= ages[len(ages) // 2] <= 30, ages[len(ages) // 2]
     assert diags[-1].delayed > 100 and diags[-1].dropped > 50
+
+
+def test_the_policy_is_logged_and_undone_when_the_leader_is_heard_again(tmp_path: Path) -> None:
+    cut = (FaultRule(sender="0", receiver="1", drop=1.0, from_s=10.0, until_s=20.0),)
+    scenario = replace(_case("c1-column-pair"), faults=cut)
+    result = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "cut.mcap")
+    events = [json.loads(m.data) for m in iter_messages(tmp_path / "cut.mcap")
+              if isinstance(m, RecordedMessage) and m.topic == "/run/event"]
+    assert [(round(e["t_s"], 2), e["source"]) for e in events] == [(10.95, "robot 1"), (20.0, "robot 1")]
+    assert "leads the team" in events[0]["text"] and "back to its leader 0" in events[1]["text"]
+    texts = [text for _, _, text in _events(tmp_path / "cut.mcap")]
+    assert any("leads the team" in t for t in texts)  # the same lines on /events for Foxglove
+    assert [d.leader for d in _diags(tmp_path / "cut.mcap", 1)][-1] == 0
+    assert result.summary["phases"][0]["final_error_m"] < 0.07  # back in formation
