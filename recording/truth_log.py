@@ -25,9 +25,6 @@ class TruthLog:
         except CodecError:
             self.malformed += 1
 
-    def add(self, truth: Truth) -> None:
-        self.truths.append(truth)
-
     def poses(self) -> NDArray[np.float64]:
         """(T, N, 3) x, y, phi of every robot, robots in id order."""
         return np.array([[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)]

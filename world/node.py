@@ -33,6 +33,7 @@ from protocol.messages import (
     WorldTick,
 )
 from world.arena import Arena, make_arena
+from world.physics import Contact as PhysicsContact
 from world.physics import resolve_collisions, step_unicycle
 from world.sensors import SensorLayout, read_ir
 
@@ -43,18 +44,10 @@ def arena_of(world_map: WorldMap) -> Arena:
     return make_arena(world_map.bounds, world_map.circles, world_map.polygons)
 
 
-def contact_message(contact: object) -> Contact:
-    """A physics contact as a wire Contact."""
-    a = int(contact.a)  # type: ignore[attr-defined]
-    b = int(contact.b)  # type: ignore[attr-defined]
-    x, y = float(contact.x), float(contact.y)  # type: ignore[attr-defined]
-    if b >= 0:
-        return Contact(a=a, other="robot", index=b, x=x, y=y)
-    if b == -1:
-        return Contact(a=a, other="wall", index=0, x=x, y=y)
-    if b <= -1000:
-        return Contact(a=a, other="polygon", index=-1000 - b, x=x, y=y)
-    return Contact(a=a, other="circle", index=-2 - b, x=x, y=y)
+def contact_message(contact: PhysicsContact) -> Contact:
+    """A physics contact as a wire Contact (walls have index 0)."""
+    return Contact(a=contact.a, other=contact.kind, index=max(contact.index, 0),
+                   x=float(contact.x), y=float(contact.y))
 
 
 class WorldNode:
