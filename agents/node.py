@@ -86,6 +86,8 @@ class AgentNode:
         self.link = LinkStats()
         self.lost: set[int] = set()
         self.silent: set[int] = set()
+        duration_s = float(config.metadata.get("duration_s", "0"))
+        self._last_tick = round(duration_s / config.dt) if duration_s > 0 else 0
         self._lock: AbstractContextManager[object] = getattr(bus, "lock", None) or nullcontext()
         self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
@@ -365,7 +367,8 @@ class AgentNode:
         self.v = decision.v_next
         self.bus.publish(self.keys.cmd(self.id), encode(Cmd(
             tick=sense.tick, robot=self.id, v=decision.v_next, omega=decision.omega)))
-        if self.diagnostics and self.bus.has_subscribers(self.keys.diag(self.id)):
+        if self.diagnostics and self._diag_due(sense.tick) and self.bus.has_subscribers(
+                self.keys.diag(self.id)):
             compute_us = (time.perf_counter() - started) * 1e6
             f_obstacles, f_formation = heading_field(decision, self._phi_grid)
             link = self.link
@@ -382,6 +385,11 @@ class AgentNode:
                 field_obstacles=np.round(f_obstacles, 4).tolist(),
                 field_formation=np.round(f_formation, 4).tolist(),
                 field_total=np.round(f_obstacles + f_formation, 4).tolist())))
+
+    def _diag_due(self, tick: int) -> bool:
+        """Diagnostics every diag_period_s, and on the run's last tick (its counters are the totals)."""
+        every = max(1, round(self.params.diag_period_s / self.config.dt))
+        return tick % every == 0 or tick >= self._last_tick
 
     def close(self) -> None:
         for sub in self._subs + list(self._leader_subs.values()):

@@ -55,6 +55,7 @@ class Params:
     leader_timeout_s: float = _p(1.0, "T_lost", "s", "a leader unheard this long is lost")
     reattach_on_leader_loss: bool = _p(True, "", "", "on leader loss follow its leader (else stop)")
     compensate_latency: bool = _p(False, "", "", "extrapolate the leader's state over its age")
+    diag_period_s: float = _p(0.2, "", "s", "diagnostics every this long of sim time, and on the last tick")
     c1_leader_masking: bool = _p(True, "C1", "", "column/oblique follower ignores IR returns explained by its leader")
     c2_obstacle_speed_cap: bool = _p(True, "C2", "", "obstacle speed is a cap: min(v_formation, d_min/T_2c,obs)")
     c3_line_along_track: bool = _p(True, "C3", "", "line speed v_j + a/T_2c,line with a the along-track lag")
@@ -65,8 +66,8 @@ class Params:
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
 
     def __post_init__(self) -> None:
-        for name in ("leader_timeout_s", "dt", "k_line", "mu", "k_col", "k_oblique", "beta2", "c_v", "t2c",
-                     "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
+        for name in ("leader_timeout_s", "diag_period_s", "dt", "k_line", "mu", "k_col", "k_oblique",
+                     "beta2", "c_v", "t2c", "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
         for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius",

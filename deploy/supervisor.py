@@ -41,6 +41,11 @@ PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
 
 
+RECORDER_NICE = 10
+"""The recorder runs at this lower CPU priority: it is off every tick's critical path and
+catches up in the idle time (benchmarks/bench_distributed.py measures the gain)."""
+
+
 class SupervisorError(RuntimeError):
     """A child failed or never came up; the message names it and quotes its error."""
 
@@ -168,7 +173,8 @@ class Supervisor:
     def start(self) -> None:
         base = ["--run", self.run]
         self._spawn("recorder", "recording.process",
-                    [*base, "--out", str(self.out), "--start-ns", str(time.time_ns())])
+                    [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
+                     "--nice", str(RECORDER_NICE)])
         self._wait_alive({"recorder"}, START_TIMEOUT_S)
         for robot in self.config.robots:
             self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),

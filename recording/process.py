@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -34,6 +35,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
     p.add_argument("--live", type=int, metavar="PORT",
                    help="also serve /scene, /tf and /events live to Foxglove on ws://127.0.0.1:PORT")
+    p.add_argument("--nice", type=int, default=0, metavar="N",
+                   help="lower this process's CPU priority by N (os.nice): the recorder is off the "
+                        "critical path, so in lockstep the supervisor passes 10 and the agents "
+                        "and the world get the CPU first")
     add_transport_arguments(p)
     return p
 
@@ -41,6 +46,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="recorder: %(message)s")
+    if args.nice:
+        os.nice(args.nice)
     keys = Keys(args.run)
     done = stop_on_signals()
     bus = ZenohBus(config_from_args(args))

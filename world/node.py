@@ -128,6 +128,14 @@ class WorldNode:
         if self.tick == 0:
             self.bus.publish(self.keys.world_map(), encode(self.config.world))
         ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng)
+        # the senses first: they start the tick's critical path; the clock and the truth
+        # go to observers only
+        for i, rid in enumerate(self.ids):
+            if self.alive[i]:
+                x, y, phi = self.poses[i]
+                self.bus.publish(self.keys.sense(rid), encode(Sense(
+                    tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
+                    phi=float(phi), ir_m=ir[i].tolist(), target=self.target)))
         self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
         self.bus.publish(self.keys.truth(), encode(Truth(
             tick=self.tick, t_s=t_s,
@@ -135,12 +143,6 @@ class WorldNode:
                                v=float(v), alive=bool(a))
                     for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
             contacts=self.contacts, malformed=self.malformed)))
-        for i, rid in enumerate(self.ids):
-            if self.alive[i]:
-                x, y, phi = self.poses[i]
-                self.bus.publish(self.keys.sense(rid), encode(Sense(
-                    tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
-                    phi=float(phi), ir_m=ir[i].tolist(), target=self.target)))
 
     def ready(self) -> bool:
         """Every live robot has sent its cmd for this tick."""

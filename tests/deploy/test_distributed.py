@@ -79,8 +79,9 @@ def test_what_an_agent_receives_per_tick_does_not_grow_with_the_team(tmp_path: P
         scenario = _scenario(f"column-{n}")
         out = tmp_path / f"column-{n}.mcap"
         run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out)
-        diags = [d for d in _diags(out) if d.robot == 2]
-        steps = np.diff([d.messages for d in sorted(diags, key=lambda d: d.tick)])
+        diags = sorted((d for d in _diags(out) if d.robot == 2), key=lambda d: d.tick)
+        # diagnostics come every diag_period_s: messages received per tick between two of them
+        steps = np.diff([d.messages for d in diags]) / np.diff([d.tick for d in diags])
         per_tick[n] = set(steps[5:].tolist())
     # its own sense and its leader's state, every tick, whatever the team's size
     assert per_tick[4] == per_tick[16] == {2}

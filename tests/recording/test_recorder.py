@@ -24,6 +24,7 @@ from jsonschema.exceptions import ValidationError
 from mcap.reader import make_reader
 from mcap.records import Metadata, Schema
 
+from agents.params import Params
 from deploy.report import report
 from deploy.runconfig import run_config, scenario_params
 from deploy.runner import run_scenario
@@ -238,9 +239,14 @@ def test_every_json_channel_validates_against_its_own_schema(recorded: Recorded)
     for topic in REQUIRED_JSON_TOPICS:
         assert counts[topic] > 0, f"no messages on {topic}"
     ticks = recorded.scenario.ticks + 1
+    every = round(Params().diag_period_s / recorded.scenario.dt)
+    diag_ticks = [k for k in range(ticks) if k % every == 0 or k == ticks - 1]
+    assert every > 1 and len(diag_ticks) < ticks  # the period is really in force
     for rid in ROBOTS:
-        for kind in ("sense", "state", "cmd", "diag"):
+        for kind in ("sense", "state", "cmd"):
             assert counts[f"/robot/{rid}/{kind}"] == ticks, (rid, kind)
+        diags = [json.loads(m.data)["tick"] for m in recorded.topic(f"/robot/{rid}/diag")]
+        assert diags == diag_ticks, rid  # every diag_period_s, and the last tick
     assert counts["/world/truth"] == counts["/world/tick"] == ticks
     # the schemas are not vacuous: a truth with a text tick or no robots is rejected
     truth = json.loads(recorded.topic("/world/truth")[0].data)
