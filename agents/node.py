@@ -106,6 +106,10 @@ class AgentNode:
             bus.subscribe(keys.team_command(), self.on_command),
         ]
         self._follow(self.relation.leader)
+        # publishers declared before the run starts, so that the first tick is not also the one
+        # on which every agent's routes are built (64 agents at once missed the first 0.5 s)
+        for key in (keys.state(robot_id), keys.cmd(robot_id), keys.event()):
+            bus.advertise(key)
         if diagnostics:  # declares the diag publisher now, so its matching status is known early
             bus.has_subscribers(keys.diag(robot_id))
 

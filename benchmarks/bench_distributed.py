@@ -724,7 +724,7 @@ def main() -> None:
     hexagon = replace(load_scenario("fig12-hexagon"), duration_s=40.0)
     column16 = load_scenario(str(ROOT / "tests" / "cases" / "column-16.toml"))
     cases = [("6 fig12-hexagon", hexagon), ("16 column", replace(column16, duration_s=20.0))]
-    sizes = [8, 16, 32] if args.quick else [8, 16, 32, 48, 64]
+    sizes = [8, 16, 32] if args.quick else [8, 16, 32, 48, 64, 80, 96]
     rounds, passes = 2000, 1 if args.quick else 3
     print(f"bench_distributed: {os.cpu_count()} cores, python {sys.version.split()[0]}, "
           f"load average {os.getloadavg()[0]:.2f} at start, repeats {repeats}")

@@ -115,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a parameter (see `formations params`); repeatable")
     run.add_argument("--out", type=Path, metavar="RUN.mcap",
                      help="where to record (default: runs/<scenario>-<time>.mcap)")
-    run.add_argument("--no-record", action="store_true", help="measure only, write no MCAP")
+    run.add_argument("--no-record", action="store_true", help="--mode inprocess: measure only, write no MCAP")
     run.add_argument("--live", nargs="?", type=int, const=8765, metavar="PORT",
                      help="serve the Foxglove channels live on ws://127.0.0.1:PORT (default 8765) "
                           "while the run goes; best with --mode realtime")
@@ -174,6 +174,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.no_record and args.mode != "inprocess":
+        raise ScenarioError("--no-record works with --mode inprocess only: a distributed run is "
+                            "measured from its recording (drop --no-record, or add --mode inprocess)")
     scenario = load_scenario(args.scenario)
     if args.seed is not None or args.duration is not None:
         scenario = replace(scenario, seed=args.seed if args.seed is not None else scenario.seed,

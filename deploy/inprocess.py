@@ -42,9 +42,10 @@ class LockstepError(RuntimeError):
 def run_inprocess(
     scenario: Scenario, params: Params, run: str = "inprocess",
     progress: Progress | None = None, attach: Callable[[InProcessBus, Keys], None] | None = None,
-    config: RunConfig | None = None,
+    config: RunConfig | None = None, between_ticks: Callable[[], None] | None = None,
 ) -> RunOutput:
-    """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers."""
+    """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers;
+    ``between_ticks`` is called after every tick (it may raise to stop the run there)."""
     bus = InProcessBus()
     keys = Keys(run)
     config = config or run_config(scenario, run, params)
@@ -70,6 +71,8 @@ def run_inprocess(
             world.end_tick()
             if progress is not None and tick % 200 == 0:
                 progress(tick, ticks)
+            if between_ticks is not None:
+                between_ticks()
     finally:
         wall_s = time.perf_counter() - started
         for agent in agents:

@@ -20,6 +20,7 @@ def run_config(
         formation=first.formation, target=first.target or scenario.target,
         sensors=scenario.sensors, world=scenario.world, v_max=params.v_max,
         v_min=params.v_min, omega_max=params.omega_max, params=params.as_dict(),
+        hold_ticks=sorted({scenario.tick_of(f.at_s) for f in scenario.process_faults}),
     )
 
 

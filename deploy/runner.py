@@ -53,6 +53,34 @@ def sigterm_exits() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextmanager
+def signals_between_ticks() -> Iterator[Callable[[], None]]:
+    """SIGTERM and SIGINT are noted, and raised (SystemExit(143), KeyboardInterrupt) only when
+    the check this yields is called, between two ticks: a signal raised inside the recorder's
+    write would leave its current chunk half built, and the file unreadable past it."""
+    caught: list[int] = []
+
+    def note(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    def check() -> None:
+        if caught:
+            if caught[0] == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise SystemExit(128 + caught[0])
+
+    try:
+        previous = {signum: signal.signal(signum, note) for signum in (signal.SIGTERM, signal.SIGINT)}
+    except ValueError:  # not the main thread
+        yield lambda: None
+        return
+    try:
+        yield check
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
 @dataclass
 class RunResult:
     summary: dict[str, Any]
@@ -84,9 +112,9 @@ def run_scenario(
             bus.subscribe(keys.everything(), recorder.on_message)
 
     try:
-        with sigterm_exits():
+        with signals_between_ticks() as check:
             output = run_inprocess(scenario, params, run=run, progress=progress, attach=attach,
-                                   config=config)
+                                   config=config, between_ticks=check)
     finally:
         if recorder is not None:
             recorder.close()

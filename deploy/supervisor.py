@@ -122,16 +122,35 @@ class Supervisor:
         self.bus.serve(self.keys.run_config(), lambda: payload)
         self.bus.watch_liveliness(self.keys.alive("**"), self._on_liveliness)
         self.bus.subscribe(self.keys.tick(), self._on_tick)
+        self.bus.subscribe(self.keys.control(), self._on_control)
+        self._holding: int | None = None  # the tick the world holds before (lockstep)
+        self._appearances: dict[str, int] = {}
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         name = key[len(self.keys.alive("")):].strip("/")
         (self.alive.add if alive else self.alive.discard)(name)
+        if alive:
+            self._appearances[name] = self._appearances.get(name, 0) + 1
         self._changes.append((name, alive))
         self.changed.notify_all()
 
     def _on_tick(self, key: str, payload: bytes) -> None:
         with contextlib.suppress(CodecError):
             self.tick = decode(payload, WorldTick).tick
+
+    def _on_control(self, key: str, payload: bytes) -> None:
+        with contextlib.suppress(CodecError):
+            control = decode(payload, Control)
+            if control.action == "hold":
+                self._holding = control.tick
+                self.changed.notify_all()
+
+    def _due(self, fault: ProcessFault) -> bool:
+        """Lockstep: when the world holds at (or past) the fault's tick, so that it falls between
+        the same two ticks in every run; realtime: when the sim clock has passed it."""
+        if self.mode == "lockstep":
+            return self._holding is not None and self.scenario.tick_of(fault.at_s) <= self._holding
+        return self.tick * self.config.dt >= fault.at_s
 
     # --- children -------------------------------------------------------------------
 
@@ -216,10 +235,21 @@ class Supervisor:
                 child.process.send_signal(signal.SIGKILL)
                 child.process.wait()
                 self.killed.add(child.process.pid)
+            name = f"robot/{fault.robot}"
+            seen = self._appearances.get(name, 0)
             self._spawn(f"agent {fault.robot}", "agents", [
                 "--run", self.run, "--id", str(fault.robot), "--mode", self.mode])
             self.event(f"restarted agent {fault.robot}")
             self._resend_schedule = True
+            if self.mode == "lockstep":  # the world holds until the new agent is up
+                deadline = time.monotonic() + START_TIMEOUT_S
+                with self.changed:
+                    while self._appearances.get(name, 0) == seen:
+                        self._check_children()
+                        if time.monotonic() > deadline:
+                            raise SupervisorError(f"restarted agent {fault.robot} showed no "
+                                                  f"liveliness within {START_TIMEOUT_S:.0f} s")
+                        self.changed.wait(0.1)
 
     def _on_liveliness_change(self, name: str, alive: bool) -> None:
         if name.startswith("robot/") and self.started and self.tick < self.scenario.ticks:
@@ -233,7 +263,10 @@ class Supervisor:
         faults = list(self.scenario.process_faults)
         while world.process.poll() is None:
             self._check_children()
-            while faults and self.tick * self.config.dt >= faults[0].at_s:
+            holding = self._holding
+            if holding is not None:
+                self.tick = holding  # the faults' events are stamped with the exact tick
+            while faults and self._due(faults[0]):
                 self._process_fault(faults.pop(0))
             with self.bus.lock:
                 changes, self._changes = self._changes, []
@@ -243,10 +276,15 @@ class Supervisor:
                     for command in schedule(self.scenario):  # a rejoining agent needs them
                         self.bus.publish(self.keys.team_command(), encode(command))
                     self._resend_schedule = False
+            if holding is not None and not self._resend_schedule:
+                self._holding = None
+                self.bus.publish(self.keys.control(), encode(Control(action="go", tick=holding)))
             if progress is not None and time.monotonic() - last_shown > 0.5:
                 progress(self.tick, self.scenario.ticks)
                 last_shown = time.monotonic()
-            time.sleep(0.05)
+            with self.changed:  # woken early by a hold or a liveliness change
+                if self._holding is None and not self._changes:
+                    self.changed.wait(0.05)
         self.started = False  # the run is over: processes leaving now is no news
         self._check_children()
         try:

@@ -35,6 +35,10 @@ class Bus(Protocol):
     def has_subscribers(self, key: str) -> bool:
         """Whether anything would receive a message published on ``key`` (to skip unobserved work)."""
 
+    def advertise(self, key: str) -> None:
+        """Declare that this process will publish on ``key``, before its first message: the
+        routes are then in place when the run starts, not built on its first tick."""
+
 
 class _InProcessSubscription:
     def __init__(self, bus: InProcessBus, key_expr: str, callback: Callback) -> None:
@@ -101,6 +105,9 @@ class InProcessBus:
 
     def has_subscribers(self, key: str) -> bool:
         return bool(self._route(key))
+
+    def advertise(self, key: str) -> None:
+        """Nothing to prepare in one process."""
 
     @property
     def pending(self) -> int:

@@ -247,6 +247,8 @@ class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
     scenario_text: str = ""
     metadata: dict[str, str] = {}
     """What the recorder writes as run metadata (mode, phases, ...)."""
+    hold_ticks: list[Tick] = []
+    """Lockstep: ticks before which the world holds for the supervisor's process faults."""
 
 
 class Event(Message, frozen=True, kw_only=True, tag="event"):
@@ -259,9 +261,13 @@ class Event(Message, frozen=True, kw_only=True, tag="event"):
 
 
 class Control(Message, frozen=True, kw_only=True, tag="control"):
-    """``run/control``: the supervisor starts the run; the world announces its end."""
+    """``run/control``: the supervisor starts the run; the world announces its end.
 
-    action: Literal["start", "end"]
+    In lockstep the world also ``hold``s before a tick on which a process fault
+    is due, until the supervisor has applied it and says ``go`` (same tick):
+    the fault then falls between the same two ticks in every run."""
+
+    action: Literal["start", "end", "hold", "go"]
     tick: Tick = 0
     missed: int = 0
     """At the end: robot-ticks whose command was not there in time (the robot held or stopped)."""

@@ -50,18 +50,22 @@ class ZenohBus:
             return
         publisher = self._publishers.get(key)
         if publisher is None:
-            publisher = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
-            self._publishers[key] = publisher
+            publisher = self._declare(key)
         publisher.put(payload)
+
+    def _declare(self, key: str) -> Any:
+        publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._publishers[key] = publisher
+        return publisher
+
+    def advertise(self, key: str) -> None:
+        """Declare the key's publisher now (zenoh's declare_publisher), not on the first put."""
+        if key not in self._publishers:
+            self._declare(key)
 
     def has_subscribers(self, key: str) -> bool:
         """Zenoh's matching status of the key's publisher (declared on first use)."""
-        publisher = self._publishers.get(key)
-        if publisher is None:
-            publisher = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
-            self._publishers[key] = publisher
+        publisher = self._publishers.get(key) or self._declare(key)
         status: Any = publisher.matching_status
         return bool(status.matching)
 

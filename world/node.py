@@ -84,6 +84,8 @@ class WorldNode:
             bus.subscribe(keys.cmd_all(), self.on_cmd),
             bus.subscribe(keys.team_command(), self.on_command),
         ]
+        for key in [keys.world_map(), keys.tick(), keys.truth(), *map(keys.sense, self.ids)]:
+            bus.advertise(key)  # routes in place before tick 0 (see AgentNode)
 
     @property
     def t_s(self) -> float:

@@ -3,7 +3,8 @@
 It fetches the run's configuration from ``run/config``, waits for the
 supervisor's start, then runs the clock: in lockstep it waits for every live
 agent's command each tick (bounded by ``--tick-timeout``); in realtime it
-steps on the wall clock at 1/dt.  At the end it publishes ``run/control`` end.
+steps on the wall clock at 1/dt, from the moment every agent has answered
+tick 0.  At the end it publishes ``run/control`` end.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from protocol.zenoh_bus import ZenohBus
 from world.node import WorldNode
 
 log = logging.getLogger("world")
+
+HOLD_TIMEOUT_S = 30.0
+"""Longest wait for the supervisor's go at a hold tick (a restart starts a whole process)."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -51,6 +55,8 @@ class WorldProcess:
         self.tick_timeout = tick_timeout
         self.ready = threading.Condition(bus.lock)
         self.started = threading.Event()
+        self.released: set[int] = set()  # hold ticks the supervisor said go for
+        self.go = threading.Condition(bus.lock)
         self.world.after_cmd = self.ready.notify_all
         self.timeouts = 0
         self.overruns = 0
@@ -59,10 +65,23 @@ class WorldProcess:
 
     def _on_control(self, key: str, payload: bytes) -> None:
         try:
-            if decode(payload, Control).action == "start":
-                self.started.set()
+            control = decode(payload, Control)
         except CodecError as error:
             log.warning("ignored a malformed control message: %s", error)
+            return
+        if control.action == "start":
+            self.started.set()
+        elif control.action == "go":
+            self.released.add(control.tick)
+            self.go.notify_all()
+
+    def _hold(self, tick: int) -> None:
+        """Lockstep: wait before ``tick`` until the supervisor has applied its process faults."""
+        self.bus.publish(self.keys.control(), encode(Control(action="hold", tick=tick)))
+        with self.go:
+            if not self.go.wait_for(lambda: tick in self.released, timeout=HOLD_TIMEOUT_S):
+                log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick,
+                            HOLD_TIMEOUT_S)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -78,14 +97,27 @@ class WorldProcess:
     def run(self, ticks: int) -> None:
         dt = self.config.dt
         start = time.monotonic()
+        holds = set(self.config.hold_ticks) if not self.realtime else set()
         for tick in range(ticks + 1):
+            if tick in holds:
+                self._hold(tick)
             with self.bus.lock:
                 self.world.begin_tick()
             if tick == ticks:  # let the agents answer the last tick too, then end
                 with self.ready:
                     self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
                 break
-            if self.realtime:
+            if self.realtime and tick == 0:
+                # the wall clock starts once every agent has answered tick 0: each has then run
+                # one whole cycle (its routes built, its code warm), so start-up does not count
+                # as missed deadlines
+                with self.ready:
+                    if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
+                        self.timeouts += 1
+                        log.warning("tick 0: not every agent answered within %.1f s; the clock "
+                                    "starts anyway", self.tick_timeout)
+                start = time.monotonic() - dt / self.speed
+            elif self.realtime:
                 delay = start + (tick + 1) * dt / self.speed - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)

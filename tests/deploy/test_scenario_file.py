@@ -97,6 +97,12 @@ def test_cli_json_has_the_documented_fields(capsys: pytest.CaptureFixture[str]) 
             assert key in phase
 
 
+def test_no_record_outside_inprocess_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    # a distributed run is measured from its recording: silently recording anyway would mislead
+    assert main(["run", "fig9-diamond-column", "--no-record", "--quiet"]) == 2
+    assert "--no-record works with --mode inprocess only" in capsys.readouterr().err
+
+
 def test_cli_bad_file_exits_2_with_the_message(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace("count = 2", "count = 3"))
@@ -113,3 +119,10 @@ def test_every_command_has_help(command: str, capsys: pytest.CaptureFixture[str]
         main([command, "--help"])
     assert exit_info.value.code == 0
     assert f"formations {command}" in capsys.readouterr().out
+
+
+def test_the_readme_parameter_table_is_the_code_s(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["params", "--markdown"]) == 0
+    table = capsys.readouterr().out.strip()
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    assert table in readme, "README's parameter table is stale: paste `formations params --markdown`"
