@@ -9,7 +9,9 @@ line p_j + s D n; column p_j - D h; oblique p_j + D sin(theta) n - D cos(theta) 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+
+from msgspec.structs import replace
 
 from agents.dynamics import virtual_gap
 from protocol.messages import Relation
@@ -177,3 +179,32 @@ def desired_position(
         s, c = math.sin(relation.theta), math.cos(relation.theta)
         return x_j + centre * (s * nx - c * hx), y_j + centre * (s * ny - c * hy)
     raise ValueError(f"robot {relation.robot} has no leader: it has no desired position")
+
+
+def relation_after_losses(
+    relation: Relation, team: Mapping[int, Relation], gone: set[int], reattach: bool = True,
+) -> Relation:
+    """What the leader-loss policy makes of ``relation`` when the robots in ``gone`` are lost.
+
+    Re-attach (the default): follow the nearest surviving leader up the chain, with the same
+    relation; if the whole chain up to the team leader is gone, the lowest-numbered surviving
+    follower of the last lost one leads the team and the others follow it (every agent, and
+    the measures, compute the same choice). Otherwise: stop safely (kind None).
+    """
+    if relation.leader is None or relation.leader not in gone:
+        return relation
+    if not reattach:
+        return replace(relation, kind=None)
+    leader: int | None = relation.leader
+    seen = {relation.robot}
+    last = relation.leader
+    while leader is not None and leader in gone and leader not in seen:
+        seen.add(leader)
+        last = leader
+        leader = team[leader].leader
+    if leader is not None and leader not in seen:
+        return replace(relation, leader=leader)
+    heirs = sorted(r.robot for r in team.values() if r.leader == last and r.robot not in gone)
+    if not heirs or heirs[0] == relation.robot:
+        return Relation(robot=relation.robot)
+    return replace(relation, leader=heirs[0])

@@ -26,10 +26,10 @@ from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 
 import numpy as np
-from msgspec.structs import replace
 
 from agents.controller import LeaderState, Observation, SensorModel, decide
 from agents.field import heading_field, phi_grid
+from agents.formations import relation_after_losses
 from agents.params import Params
 from agents.sensing import ray_offsets
 from protocol.bus import Bus, Subscription
@@ -145,28 +145,8 @@ class AgentNode:
 
     def effective_relation(self) -> Relation:
         """The assigned relation, or what the leader-loss policy makes of it."""
-        relation = self.relation
-        if relation.leader is None or relation.leader not in self.lost | self.silent:
-            return relation
-        if not self.params.reattach_on_leader_loss:
-            return replace(relation, kind=None)  # stop safely
-        gone = self.lost | self.silent
-        leader: int | None = relation.leader
-        seen = {self.id}
-        last = relation.leader
-        while leader is not None and leader in gone and leader not in seen:
-            seen.add(leader)
-            last = leader
-            leader = self.team[leader].leader
-        if leader is not None and leader not in seen:
-            return replace(relation, leader=leader)
-        # the team leader is gone: its lowest-numbered surviving follower leads the team,
-        # the others follow that one with their own relation (every agent computes the same)
-        heirs = sorted(r.robot for r in self.team.values()
-                       if r.leader == last and r.robot not in gone)
-        if not heirs or heirs[0] == self.id:
-            return Relation(robot=self.id)
-        return replace(relation, leader=heirs[0])
+        return relation_after_losses(self.relation, self.team, self.lost | self.silent,
+                                     self.params.reattach_on_leader_loss)
 
     # --- callbacks --------------------------------------------------------------
 

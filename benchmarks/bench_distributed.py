@@ -52,11 +52,6 @@ ROOT = Path(__file__).resolve().parent.parent
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 HOLD_RATE = 19.5  # ticks/s: "holds 20 Hz" needs at least this ...
 HOLD_MISSED = 0.01  # ... and fewer missed robot-ticks than this fraction
-# A peer started by the supervisor listens nowhere (protocol.transport gives peers
-# listen/endpoints = [] unless --listen is passed), so peers cannot link to each
-# other, and the router does not forward between peers: the mesh needs this.
-PEER_LISTEN = ["--listen", "tcp/127.0.0.1:0"]
-PEER_EXTRA = {"world": PEER_LISTEN, "agent": PEER_LISTEN, "recorder": PEER_LISTEN}
 
 
 def say(text: str) -> None:
@@ -267,10 +262,10 @@ class Watch:
 @dataclass
 class DistRun:
     ticks: int = 0
-    wall_s: float = math.nan  # summary["wall_s"]: start to end, start-up excluded
+    wall_s: float = math.nan  # summary["wall_s"]: start to the world's end message
     call_s: float = math.nan  # the whole run_distributed call
     startup_s: float = math.nan  # call to the run's start (the first progress call)
-    clock_rate: float = math.nan  # ticks/s between the first and last truth (recorder's wall clock)
+    clock_rate: float = math.nan  # the world's ticks per wall second (Control end clock_hz)
     control: Control | None = None
     messages_per_tick: float = math.nan
     cores: dict[str, float] = field(default_factory=dict)
@@ -297,7 +292,9 @@ def recording_facts(path: Path, run: DistRun) -> None:
                 run.control = control
         if message.topic.startswith(("/robot/", "/world/")):
             bus_messages += 1
-    if len(truths) > 1 and truths[-1] > truths[0]:
+    if run.control is not None and run.control.clock_hz > 0:  # the world's own pace
+        run.clock_rate = run.control.clock_hz
+    elif len(truths) > 1 and truths[-1] > truths[0]:  # else as the (niced) recorder received them
         run.clock_rate = (len(truths) - 1) / ((truths[-1] - truths[0]) / 1e9)
     if run.ticks:
         run.messages_per_tick = bus_messages / run.ticks
@@ -347,27 +344,21 @@ def lockstep_table(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -
     for title, scenario in cases:
         params = scenario_params(scenario)
         rows = [Row("in-process, no recorder"), Row("in-process, recorded"),
-                Row("distributed, router"), Row("distributed, peer (+ --listen)")]
-        shipped = Row("distributed, peer as shipped")
+                Row("distributed, router"), Row("distributed, peer mesh")]
         for k in range(repeats):
             say(f"  {title}: repeat {k + 1}/{repeats}")
             for row, record in ((rows[0], False), (rows[1], True)):
                 result = run_scenario(scenario, params, mode="inprocess", record=record,
                                       out=tmp / "inprocess.mcap" if record else None)
                 row.inprocess.append(result.summary["ticks"] / result.summary["wall_s"])
-            for row, topology, extra in ((rows[2], "router", None), (rows[3], "peer", PEER_EXTRA)):
-                run = distributed(scenario, tmp / "lockstep.mcap", topology=topology, extra=extra)
+            for row, topology in ((rows[2], "router"), (rows[3], "peer")):
+                run = distributed(scenario, tmp / "lockstep.mcap", topology=topology)
                 row.runs.append(run)
                 say(f"    {row.label}: " + (f"{run.rate:,.0f} ticks/s, start-up {run.startup_s:.1f} s"
                                             if run.failure is None else f"FAILED ({run.failure})"))
             with contextlib.suppress(OSError):
                 (tmp / "inprocess.mcap").unlink()
-        # the peer topology exactly as the supervisor starts it (no listen endpoints): once
-        run = distributed(scenario, tmp / "lockstep.mcap", topology="peer")
-        shipped.runs.append(run)
-        say(f"    {shipped.label}: " + (f"{run.rate:,.0f} ticks/s" if run.failure is None
-                                        else f"FAILED ({run.failure})"))
-        tables.append((title, scenario, [*rows, shipped]))
+        tables.append((title, scenario, rows))
     return tables
 
 
@@ -382,8 +373,8 @@ def cpu_text(runs: list[DistRun]) -> str:
 
 def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float) -> None:
     print("\n=== 1. Lockstep throughput (median of repeats; ticks/s = sim ticks / wall s of the run) ===")
-    print("ticks/s: summary wall_s (supervisor: start -> world and recorder done, incl. ~0.35 s recorder")
-    print("grace); clock: first -> last truth as the recorder received them (the world's own pace).")
+    print("ticks/s: summary wall_s (supervisor: start -> the world's end message); clock: the world's own")
+    print("ticks per wall second from tick 1 to its last (Control end clock_hz).")
     print("start-up: run_distributed call -> run start; call-wall: whole call minus wall_s (adds stop+report).")
     print("CPU: cores each role used from run start to the world's end (/proc); others: the rest of the machine's")
     print("busy time meanwhile (other work on this shared host). msg/tick: bus messages recorded per tick.")
@@ -637,9 +628,8 @@ def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
     print("\n=== 3. Realtime, 20 Hz (speed 1), N-robot column 0.7 m apart, 10 s sim ===")
     print(f"holds 20 Hz: clock >= {HOLD_RATE} ticks/s and missed < {100 * HOLD_MISSED:.0f} % of robot-ticks "
           f"(medians; repeated unless 1 run clearly holds or 2 clearly fail; up to {repeats}).")
-    print("clock = ticks between the first and last truth (recorder's wall clock). ticks/wall = ticks / "
-          "summary wall_s, which also")
-    print("holds the recorder's end grace and the agents' exit, so it reads 18-19.3 even for a perfect run.")
+    print("clock = the world's ticks per wall second, tick 1 to its last (Control end clock_hz). "
+          "ticks/wall = ticks / summary wall_s (start -> end message).")
     print("overruns: world ticks started > dt/2 late; missed: robot-ticks without a fresh cmd (Control end record).")
     print(f"{'robots':>6} {'variant':10} {'runs':>4} {'ticks':>5} {'clock':>6} {'ticks/wall':>10} {'overruns':>8} "
           f"{'missed':>6} {'missed %':>8} {'holds':>5} {'start-up':>8}  missed % per run; CPU cores during the run")

@@ -24,7 +24,9 @@ def report(path: str | Path) -> dict[str, Any]:
     first, last = recording.publish_span_ns
     summary = summarize(
         recording.poses(), recording.contacts(), phases, [r.radius for r in config.robots],
-        config.dt, scenario=config.scenario, mode=run.get("mode", "?"), seed=config.seed,
+        config.dt, alive=recording.alive(),
+        reattach=bool(config.params.get("reattach_on_leader_loss", True)),
+        scenario=config.scenario, mode=run.get("mode", "?"), seed=config.seed,
         paper_literal=run.get("paper_literal") == "true", wall_s=round((last - first) / 1e9, 4))
     summary["links"] = link_totals(list(recording.last_diag.values()))
     summary["recording"] = str(path)

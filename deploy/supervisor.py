@@ -124,6 +124,7 @@ class Supervisor:
         self.bus.subscribe(self.keys.tick(), self._on_tick)
         self.bus.subscribe(self.keys.control(), self._on_control)
         self._holding: int | None = None  # the tick the world holds before (lockstep)
+        self.ended: float | None = None  # perf_counter when the world announced the end
         self._appearances: dict[str, int] = {}
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
@@ -144,6 +145,8 @@ class Supervisor:
             if control.action == "hold":
                 self._holding = control.tick
                 self.changed.notify_all()
+            elif control.action == "end" and self.ended is None:
+                self.ended = time.perf_counter()
 
     def _due(self, fault: ProcessFault) -> bool:
         """Lockstep: when the world holds at (or past) the fault's tick, so that it falls between
@@ -340,7 +343,8 @@ def run_distributed(
                 supervisor.start()
                 started = time.perf_counter()
                 supervisor.wait(progress)
-                wall_s = time.perf_counter() - started
+                # the run proper: start to the world's end (not the recorder's finishing)
+                wall_s = (supervisor.ended or time.perf_counter()) - started
         finally:
             supervisor.stop()
     summary = report(out)

@@ -275,6 +275,8 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     """At the end (realtime): ticks the world itself started late."""
     timeouts: int = 0
     """At the end (lockstep): ticks that hit the tick timeout."""
+    clock_hz: NonNegative = 0.0
+    """At the end: ticks per wall second the world kept, from tick 1 to its last (0: too short)."""
 
 
 AnyMessage = (

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.formations import relation_after_losses
 from protocol.messages import Relation
 
 FloatArray = NDArray[np.float64]
@@ -32,6 +33,10 @@ class PhaseSpec:
     converge_within_s: float | None = None
     hold_s: float = 5.0
     tolerance: float = 0.1
+    lost: tuple[int, ...] = ()
+    """Robots lost (dead) during this part of a phase: not measured, their followers re-attached."""
+    counts: bool = True
+    """Whether the run's verdict depends on this part (a passing loss, later undone, does not)."""
 
 
 @dataclass(frozen=True)
@@ -46,9 +51,11 @@ class PhaseResult:
     max_error_after_settle_m: float | None
     steady_error_m: float
     """Mean team error E(t) over the phase's last 10 s (or all of it, if shorter)."""
+    lost: tuple[int, ...] = ()
+    counts: bool = True
 
     def as_dict(self) -> dict[str, object]:
-        return dict(self.__dict__)
+        return {**self.__dict__, "lost": list(self.lost)}  # as the JSON summary has it
 
 
 def reference_headings(phi: FloatArray, dt: float, tau_s: float = 3.0) -> FloatArray:
@@ -120,6 +127,7 @@ def measure_phase(
     start_s = spec.start_tick * dt
     settling_s = None if settle is None else settle * dt
     return PhaseResult(
+        lost=spec.lost, counts=spec.counts,
         formation=spec.formation, start_s=round(start_s, 9), converged=settle is not None,
         settling_s=settling_s, deadline_s=spec.converge_within_s,
         on_time=settle is not None and (spec.converge_within_s is None
@@ -145,11 +153,64 @@ def reference_errors(
     return out
 
 
+def phases_with_losses(
+    phases: Sequence[PhaseSpec], alive: NDArray[np.bool_], dt: float, reattach: bool = True,
+) -> list[PhaseSpec]:
+    """The phases as the team lived them, given ``alive`` (T, N) from the truth.
+
+    From each tick on which the set of dead robots changes, a phase part of its own:
+    the dead are not measured and their followers are measured against the leader the
+    loss policy gives them (agents.formations.relation_after_losses, the agents' own
+    rule). A later part has no deadline of its own. The run's verdict takes a phase's
+    first part if it lasted past the phase's deadline, a phase's last part if no robot
+    is lost in it, and the run's last part (the team must end the run in formation);
+    the other parts are passing (reported, not judged).
+    """
+    out: list[PhaseSpec] = []
+    T = alive.shape[0]
+    for k, spec in enumerate(phases):
+        end = min(phases[k + 1].start_tick if k + 1 < len(phases) else T, T)
+        starts = [t for t in range(spec.start_tick + 1, end)
+                  if not np.array_equal(alive[t], alive[t - 1])]
+        bounds = [spec.start_tick, *starts, end]
+        team = {r.robot: r for r in spec.relations}
+        parts: list[PhaseSpec] = []
+        for first in bounds[:-1]:
+            gone = {int(i) for i in np.flatnonzero(~alive[min(first, T - 1)])}
+            if not gone and first == spec.start_tick:
+                parts.append(spec)
+                continue
+            relations = tuple(relation_after_losses(r, team, gone, reattach)
+                              for r in spec.relations if r.robot not in gone)
+            relations = tuple(r if r.kind is not None else Relation(robot=r.robot) for r in relations)
+            label = f"{spec.formation}, {', '.join(map(str, sorted(gone)))} lost" if gone else \
+                f"{spec.formation}, all back"
+            parts.append(replace(spec, start_tick=first, formation=label, relations=relations,
+                                 converge_within_s=spec.converge_within_s if first == spec.start_tick
+                                 else None, lost=tuple(sorted(gone))))
+        ends = [*(p.start_tick for p in parts[1:]), end]
+        out += [replace(p, counts=(n == 0 and (len(parts) == 1 or _outlasts_deadline(p, ends[n], dt)))
+                        or (n == len(parts) - 1 and not p.lost))
+                for n, p in enumerate(parts)]
+    if out:
+        out[-1] = replace(out[-1], counts=True)  # the team must end the run in formation
+    return out
+
+
+def _outlasts_deadline(part: PhaseSpec, end_tick: int, dt: float) -> bool:
+    """A phase's first part is judged on its deadline if it lasted that long."""
+    return part.converge_within_s is not None and (end_tick - part.start_tick) * dt >= part.converge_within_s
+
+
 def measure_phases(
-    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float
+    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float,
+    alive: NDArray[np.bool_] | None = None, reattach: bool = True,
 ) -> list[PhaseResult]:
-    """Measures of every phase that starts before the trajectory ends."""
+    """Measures of every phase that starts before the trajectory ends (split at losses when
+    ``alive`` is given)."""
     phibar = reference_headings(poses[:, :, 2], dt)
+    if alive is not None and not alive.all():
+        phases = phases_with_losses(phases, alive, dt, reattach)
     phases = [spec for spec in phases if spec.start_tick < len(poses) - 1]
     results = []
     for k, spec in enumerate(phases):

@@ -82,6 +82,11 @@ class Recording:
         return np.array([[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)]
                          for t in self.truths], dtype=float)
 
+    def alive(self) -> np.ndarray:
+        """(T, N) whether each robot's agent was alive (as the world saw it), in id order."""
+        return np.array([[r.alive for r in sorted(t.robots, key=lambda r: r.id)]
+                         for t in self.truths], dtype=bool)
+
     def contacts(self) -> list[list[tuple[int, str, int]]]:
         return [[(c.a, c.other, c.index) for c in t.contacts] for t in self.truths]
 

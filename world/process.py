@@ -98,11 +98,13 @@ class WorldProcess:
         dt = self.config.dt
         start = time.monotonic()
         holds = set(self.config.hold_ticks) if not self.realtime else set()
+        began = [0.0, 0.0, 0.0]
         for tick in range(ticks + 1):
             if tick in holds:
                 self._hold(tick)
             with self.bus.lock:
                 self.world.begin_tick()
+            began[min(tick, 2)] = time.monotonic()  # [unused, tick 1, the last tick]
             if tick == ticks:  # let the agents answer the last tick too, then end
                 with self.ready:
                     self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
@@ -131,9 +133,10 @@ class WorldProcess:
                                     self.tick_timeout)
             with self.bus.lock:
                 self.world.end_tick()
+        span = began[2] - began[1]
         self.bus.publish(self.keys.control(), encode(Control(
             action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
-            timeouts=self.timeouts)))
+            timeouts=self.timeouts, clock_hz=(ticks - 1) / span if ticks > 1 and span > 0 else 0.0)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

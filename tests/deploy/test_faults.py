@@ -128,6 +128,10 @@ def test_a_killed_leader_is_detected_and_the_team_reforms(tmp_path: Path) -> Non
     poses = read_recording(tmp_path / "kill.mcap").poses()
     assert _place_error(poses, 2, 0) < 0.07 and _place_error(poses, 3, 2) < 0.07
     assert result.summary["collisions"] == 0
+    # the measures see the team it became: 0-2-3 from the loss on, and that column converged
+    parts = result.summary["phases"]
+    assert [(p["formation"], p["lost"]) for p in parts] == [("column", []), ("column, 1 lost", [1])]
+    assert parts[1]["converged"] and parts[1]["final_error_m"] < 0.07 and result.summary["converged"]
 
 
 @pytest.mark.multiprocess
@@ -141,8 +145,11 @@ def test_a_frozen_agent_is_seen_within_a_second_and_the_team_recovers(tmp_path: 
     diags = _diags(tmp_path / "freeze.mcap", 2)
     assert any(d.leader == 0 for d in diags if 15 <= d.t_s <= 25)  # the policy applied
     assert diags[-1].leader == 1  # and it returned to its leader after SIGCONT
-    back = result.summary["phases"][1]
-    assert back["converged"] and back["on_time"], back
+    # the last part of the run: robot 1 back (the parts before it, with robot 1 lost, pass);
+    # "column" or "column, all back", as robot 1 is seen again at or after the phase's start
+    back = result.summary["phases"][-1]
+    assert back["formation"].startswith("column") and back["lost"] == [], back
+    assert back["converged"] and back["on_time"] and result.summary["converged"], back
 
 
 @pytest.mark.multiprocess
@@ -154,8 +161,9 @@ def test_a_restarted_agent_rejoins_and_the_team_reconverges(tmp_path: Path) -> N
     assert texts.count("robot 1 appeared") >= 1
     rejoined = [d for d in _diags(tmp_path / "restart.mcap", 1) if d.t_s > 25]
     assert rejoined and rejoined[-1].leader == 0
-    back = result.summary["phases"][1]
-    assert back["converged"] and back["on_time"], back
+    back = result.summary["phases"][-1]  # the last part: the restarted robot 1 rejoined
+    assert back["formation"].startswith("column") and back["lost"] == [], back
+    assert back["converged"] and back["on_time"] and result.summary["converged"], back
     assert result.summary["collisions"] == 0
 
 
