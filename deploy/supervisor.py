@@ -42,8 +42,9 @@ START_TIMEOUT_S = 60.0
 
 
 RECORDER_NICE = 10
-"""The recorder runs at this lower CPU priority: it is off every tick's critical path and
-catches up in the idle time (benchmarks/bench_distributed.py measures the gain)."""
+"""In lockstep the recorder runs at this lower CPU priority: it is on no tick's critical path
+and catches up between ticks (+6 % ticks/s for 6 robots). Not in realtime: there a starved
+recorder's full queue blocks its publishers, and the whole team misses ticks."""
 
 
 class SupervisorError(RuntimeError):
@@ -196,7 +197,7 @@ class Supervisor:
         base = ["--run", self.run]
         self._spawn("recorder", "recording.process",
                     [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
-                     "--nice", str(RECORDER_NICE)])
+                     "--nice", str(RECORDER_NICE if self.mode == "lockstep" else 0)])
         self._wait_alive({"recorder"}, START_TIMEOUT_S)
         for robot in self.config.robots:
             self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),

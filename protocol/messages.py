@@ -276,7 +276,8 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     timeouts: int = 0
     """At the end (lockstep): ticks that hit the tick timeout."""
     clock_hz: NonNegative = 0.0
-    """At the end: ticks per wall second the world kept, from tick 1 to its last (0: too short)."""
+    """At the end: ticks per wall second the world kept, from tick 1 (realtime: from the end of
+    its lockstep warm-up) to its last; 0 when the run is too short."""
 
 
 AnyMessage = (

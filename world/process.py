@@ -25,6 +25,10 @@ from world.node import WorldNode
 
 log = logging.getLogger("world")
 
+WARMUP_TICKS = 10
+"""Realtime: the first ticks run in lockstep; the wall clock (and the deadlines) start after.
+A 64-robot team missed its first ~5 ticks after a one-tick warm-up, and none after 10."""
+
 HOLD_TIMEOUT_S = 30.0
 """Longest wait for the supervisor's go at a hold tick (a restart starts a whole process)."""
 
@@ -98,27 +102,28 @@ class WorldProcess:
         dt = self.config.dt
         start = time.monotonic()
         holds = set(self.config.hold_ticks) if not self.realtime else set()
-        began = [0.0, 0.0, 0.0]
+        timed_from = WARMUP_TICKS if self.realtime else 1
+        began = [0.0, 0.0, 0.0]  # [before timed_from, timed_from, the last tick]: the clock's span
         for tick in range(ticks + 1):
             if tick in holds:
                 self._hold(tick)
             with self.bus.lock:
                 self.world.begin_tick()
-            began[min(tick, 2)] = time.monotonic()  # [unused, tick 1, the last tick]
+            began[0 if tick < timed_from else 1 if tick == timed_from else 2] = time.monotonic()
             if tick == ticks:  # let the agents answer the last tick too, then end
                 with self.ready:
                     self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
                 break
-            if self.realtime and tick == 0:
-                # the wall clock starts once every agent has answered tick 0: each has then run
-                # one whole cycle (its routes built, its code warm), so start-up does not count
-                # as missed deadlines
+            if self.realtime and tick < WARMUP_TICKS:
+                # warm-up: the first ticks run in lockstep, and the wall clock starts after them,
+                # so that the start-up of many processes (routes being built, code still cold,
+                # the first leader states) does not count as missed deadlines
                 with self.ready:
                     if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
                         self.timeouts += 1
-                        log.warning("tick 0: not every agent answered within %.1f s; the clock "
-                                    "starts anyway", self.tick_timeout)
-                start = time.monotonic() - dt / self.speed
+                        log.warning("warm-up tick %d: not every agent answered within %.1f s", tick,
+                                    self.tick_timeout)
+                start = time.monotonic() - (tick + 1) * dt / self.speed
             elif self.realtime:
                 delay = start + (tick + 1) * dt / self.speed - time.monotonic()
                 if delay > 0:
@@ -136,7 +141,8 @@ class WorldProcess:
         span = began[2] - began[1]
         self.bus.publish(self.keys.control(), encode(Control(
             action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
-            timeouts=self.timeouts, clock_hz=(ticks - 1) / span if ticks > 1 and span > 0 else 0.0)))
+            timeouts=self.timeouts,
+            clock_hz=(ticks - timed_from) / span if ticks > timed_from and span > 0 else 0.0)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
