@@ -26,7 +26,6 @@ from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 
 import numpy as np
-from msgspec.structs import replace
 
 from agents.controller import LeaderState, Observation, SensorModel, decide
 from agents.field import heading_field, phi_grid
@@ -113,22 +112,6 @@ class AgentNode:
             bus.advertise(key)
         if diagnostics:  # declares the diag publisher now, so its matching status is known early
             bus.has_subscribers(keys.diag(robot_id))
-        self._warm_up()
-
-    def _warm_up(self) -> None:
-        """One throw-away decision of every kind this robot can take, before the run: the first
-        real one then does not pay Python's and numpy's first-call costs (a realtime team of 64
-        missed ticks 1-2 without this). Pure code only: no message, no random draw."""
-        start = next(r for r in self.config.robots if r.id == self.id)
-        ir = np.full(len(self.sensors.zeta), self.sensors.range_m)
-        ir[0] = 0.5 * self.sensors.range_m
-        ahead = LeaderState(start.x + math.cos(start.phi), start.y + math.sin(start.phi), start.phi,
-                            0.1, self.radius)
-        for relation in {self.relation, *(replace(self.relation, kind=kind) for kind in
-                                          ("line", "column", "oblique") if self.relation.leader is not None)}:
-            obs = Observation(start.x, start.y, start.phi, 0.1, self.radius, ir, self.config.target,
-                              ahead if relation.leader is not None else None)
-            heading_field(decide(obs, relation, self.sensors, self.params, 0.0, 0.0), self._phi_grid)
 
     # --- wiring -----------------------------------------------------------------
 
