@@ -43,8 +43,8 @@ START_TIMEOUT_S = 60.0
 
 RECORDER_NICE = 10
 """In lockstep the recorder runs at this lower CPU priority: it is on no tick's critical path
-and catches up between ticks (+6 % ticks/s for 6 robots). Not in realtime: there a starved
-recorder's full queue blocks its publishers, and the whole team misses ticks."""
+and catches up between ticks (+6 % ticks/s for 6 robots). Not in realtime: niced, a 64-robot
+run lost 4 whole ticks (likely a starved recorder's full queue blocking its publishers)."""
 
 
 class SupervisorError(RuntimeError):
