@@ -86,8 +86,8 @@ class AgentNode:
         self.link = LinkStats()
         self.lost: set[int] = set()
         self.silent: set[int] = set()
-        duration_s = float(config.metadata.get("duration_s", "0"))
-        self._last_tick = round(duration_s / config.dt) if duration_s > 0 else 0
+        self._last_tick = config.ticks
+        self._diag_every = max(1, round(params.diag_period_s / config.dt))
         self._lock: AbstractContextManager[object] = getattr(bus, "lock", None) or nullcontext()
         self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
@@ -372,8 +372,7 @@ class AgentNode:
 
     def _diag_due(self, tick: int) -> bool:
         """Diagnostics every diag_period_s, and on the run's last tick (its counters are the totals)."""
-        every = max(1, round(self.params.diag_period_s / self.config.dt))
-        return tick % every == 0 or tick >= self._last_tick
+        return tick % self._diag_every == 0 or tick >= self._last_tick
 
     def close(self) -> None:
         for sub in self._subs + list(self._leader_subs.values()):

@@ -183,15 +183,20 @@ class Supervisor:
                     f"{child.name} (pid {child.process.pid}) exited with status {code}:\n"
                     f"{child.error_tail() or '(no output)'}")
 
-    def _wait_alive(self, names: set[str], timeout_s: float) -> None:
+    def _wait_until(self, done: Callable[[], bool], failure: Callable[[], str], timeout_s: float) -> None:
+        """Wait on liveliness changes until ``done()``; SupervisorError(failure()) after timeout_s."""
         deadline = time.monotonic() + timeout_s
         with self.changed:
-            while not names <= self.alive:
+            while not done():
                 self._check_children()
                 if time.monotonic() > deadline:
-                    missing = ", ".join(sorted(names - self.alive))
-                    raise SupervisorError(f"no liveliness from {missing} within {timeout_s:.0f} s")
+                    raise SupervisorError(failure())
                 self.changed.wait(0.1)
+
+    def _wait_alive(self, names: set[str], timeout_s: float) -> None:
+        self._wait_until(lambda: names <= self.alive, lambda: (
+            f"no liveliness from {', '.join(sorted(names - self.alive))} within {timeout_s:.0f} s"),
+            timeout_s)
 
     def start(self) -> None:
         base = ["--run", self.run]
@@ -246,14 +251,9 @@ class Supervisor:
             self.event(f"restarted agent {fault.robot}")
             self._resend_schedule = True
             if self.mode == "lockstep":  # the world holds until the new agent is up
-                deadline = time.monotonic() + START_TIMEOUT_S
-                with self.changed:
-                    while self._appearances.get(name, 0) == seen:
-                        self._check_children()
-                        if time.monotonic() > deadline:
-                            raise SupervisorError(f"restarted agent {fault.robot} showed no "
-                                                  f"liveliness within {START_TIMEOUT_S:.0f} s")
-                        self.changed.wait(0.1)
+                self._wait_until(lambda: self._appearances.get(name, 0) > seen, lambda: (
+                    f"restarted agent {fault.robot} showed no liveliness within "
+                    f"{START_TIMEOUT_S:.0f} s"), START_TIMEOUT_S)
 
     def _on_liveliness_change(self, name: str, alive: bool) -> None:
         if name.startswith("robot/") and self.started and self.tick < self.scenario.ticks:

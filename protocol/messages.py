@@ -250,6 +250,11 @@ class RunConfig(Message, frozen=True, kw_only=True, tag="config"):
     hold_ticks: list[Tick] = []
     """Lockstep: ticks before which the world holds for the supervisor's process faults."""
 
+    @property
+    def ticks(self) -> int:
+        """The run's length in ticks, from the metadata's duration_s (0 when it has none)."""
+        return round(float(self.metadata.get("duration_s", "0")) / self.dt)
+
 
 class Event(Message, frozen=True, kw_only=True, tag="event"):
     """``run/event``: something an observer should know (a process fault, a loss, ...)."""

@@ -176,7 +176,7 @@ def phases_with_losses(
         team = {r.robot: r for r in spec.relations}
         parts: list[PhaseSpec] = []
         for first in bounds[:-1]:
-            gone = {int(i) for i in np.flatnonzero(~alive[min(first, T - 1)])}
+            gone = {int(i) for i in np.flatnonzero(~alive[first])}
             if not gone and first == spec.start_tick:
                 parts.append(spec)
                 continue

@@ -3,14 +3,15 @@
 It fetches the run's configuration from ``run/config``, waits for the
 supervisor's start, then runs the clock: in lockstep it waits for every live
 agent's command each tick (bounded by ``--tick-timeout``); in realtime it
-steps on the wall clock at 1/dt, from the moment every agent has answered
-tick 0.  At the end it publishes ``run/control`` end.
+steps on the wall clock at 1/dt, after WARMUP_TICKS lockstep ticks.  At the
+end it publishes ``run/control`` end.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import threading
 import time
@@ -98,18 +99,27 @@ class WorldProcess:
             self.world.set_alive(robot, alive)
             self.ready.notify_all()
 
+    def _await_commands(self, tick: int, timeout_s: float, what: str = "tick") -> None:
+        """Wait until every live agent has answered ``tick``; a timeout is counted and logged."""
+        with self.ready:
+            if not self.ready.wait_for(self.world.ready, timeout=timeout_s):
+                self.timeouts += 1
+                log.warning("%s %d: not every agent answered within %.1f s", what, tick, timeout_s)
+
     def run(self, ticks: int) -> None:
         dt = self.config.dt
         start = time.monotonic()
         holds = set(self.config.hold_ticks) if not self.realtime else set()
         timed_from = WARMUP_TICKS if self.realtime else 1
-        began = [0.0, 0.0, 0.0]  # [before timed_from, timed_from, the last tick]: the clock's span
+        clock = [math.nan, math.nan]  # begin of tick timed_from, begin of the latest tick
         for tick in range(ticks + 1):
             if tick in holds:
                 self._hold(tick)
             with self.bus.lock:
                 self.world.begin_tick()
-            began[0 if tick < timed_from else 1 if tick == timed_from else 2] = time.monotonic()
+            clock[1] = time.monotonic()
+            if tick == timed_from:
+                clock[0] = clock[1]
             if tick == ticks:  # let the agents answer the last tick too, then end
                 with self.ready:
                     self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
@@ -118,11 +128,7 @@ class WorldProcess:
                 # warm-up: the first ticks run in lockstep, and the wall clock starts after them,
                 # so that the start-up of many processes (routes being built, code still cold,
                 # the first leader states) does not count as missed deadlines
-                with self.ready:
-                    if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
-                        self.timeouts += 1
-                        log.warning("warm-up tick %d: not every agent answered within %.1f s", tick,
-                                    self.tick_timeout)
+                self._await_commands(tick, self.tick_timeout, "warm-up tick")
                 start = time.monotonic() - (tick + 1) * dt / self.speed
             elif self.realtime:
                 delay = start + (tick + 1) * dt / self.speed - time.monotonic()
@@ -131,18 +137,13 @@ class WorldProcess:
                 elif delay < -0.5 * dt / self.speed:
                     self.overruns += 1
             else:
-                with self.ready:
-                    if not self.ready.wait_for(self.world.ready, timeout=self.tick_timeout):
-                        self.timeouts += 1
-                        log.warning("tick %d: not every agent answered within %.1f s", tick,
-                                    self.tick_timeout)
+                self._await_commands(tick, self.tick_timeout)
             with self.bus.lock:
                 self.world.end_tick()
-        span = began[2] - began[1]
+        span = clock[1] - clock[0]  # NaN when the run never reached timed_from
         self.bus.publish(self.keys.control(), encode(Control(
             action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
-            timeouts=self.timeouts,
-            clock_hz=(ticks - timed_from) / span if ticks > timed_from and span > 0 else 0.0)))
+            timeouts=self.timeouts, clock_hz=(ticks - timed_from) / span if span > 0 else 0.0)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -156,8 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         bus.declare_token(keys.alive("world"))
         while not process.started.wait(0.5):
             pass
-        ticks = args.ticks if args.ticks is not None else round(
-            float(config.metadata.get("duration_s", "0")) / config.dt)
+        ticks = args.ticks if args.ticks is not None else config.ticks
         process.run(ticks)
         if process.world.missed:
             log.info("%d robot-ticks without a fresh command", process.world.missed)
