@@ -65,6 +65,8 @@ def run_inprocess(
             world.begin_tick()
             bus.pump()
             if tick == ticks:
+                world.finish()
+                bus.pump()
                 break
             if not world.ready():
                 raise LockstepError(f"tick {tick}: not every agent sent its cmd")

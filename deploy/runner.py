@@ -109,7 +109,8 @@ def run_scenario(
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:
-            bus.subscribe(keys.everything(), recorder.on_message)
+            for key_expr in keys.recorded():
+                bus.subscribe(key_expr, recorder.on_message)
 
     try:
         with signals_between_ticks() as check:

@@ -41,10 +41,11 @@ PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
 
 
-RECORDER_NICE = 10
-"""In lockstep the recorder runs at this lower CPU priority: it is on no tick's critical path
-and catches up between ticks (+6 % ticks/s for 6 robots). Not in realtime: niced, a 64-robot
-run lost 4 whole ticks (likely a starved recorder's full queue blocking its publishers)."""
+RECORDER_IDLE = ("--idle",)
+"""In lockstep the recorder runs under SCHED_IDLE: it is on no tick's critical path and catches
+up between ticks (+6 % ticks/s for 6 robots at nice 10, +5 % more under SCHED_IDLE). Not in
+realtime: niced, a 64-robot run lost 4 whole ticks (likely a starved recorder's full queue
+blocking its publishers)."""
 
 
 class SupervisorError(RuntimeError):
@@ -202,7 +203,7 @@ class Supervisor:
         base = ["--run", self.run]
         self._spawn("recorder", "recording.process",
                     [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
-                     "--nice", str(RECORDER_NICE if self.mode == "lockstep" else 0)])
+                     *(RECORDER_IDLE if self.mode == "lockstep" else ())])
         self._wait_alive({"recorder"}, START_TIMEOUT_S)
         for robot in self.config.robots:
             self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),

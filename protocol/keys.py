@@ -29,8 +29,23 @@ class Keys:
         return f"{ROOT}/{self.run}"
 
     def everything(self) -> str:
-        """Every key of the run (the recorder's subscription)."""
+        """Every key of the run."""
         return f"{self.prefix}/**"
+
+    def recorded(self) -> list[str]:
+        """The recorder's subscriptions: every key but ``robot/*/sense`` and ``robot/*/cmd``.
+
+        The world is the one source of the senses and the one sink of the commands,
+        and its ``world/truth`` carries both (see ``Truth``), so the recorder gets one
+        message for those 2N a tick.
+        """
+        return [f"{self.prefix}/{part}" for part in
+                ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag")]
+
+    def topic(self, key: str) -> str:
+        """The recording's topic of a key: the key without the run's prefix, from ``/``."""
+        head = self.prefix + "/"
+        return "/" + (key[len(head):] if key.startswith(head) else key)
 
     def tick(self) -> str:
         return f"{self.prefix}/world/tick"

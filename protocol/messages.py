@@ -156,7 +156,14 @@ class Contact(msgspec.Struct, frozen=True, kw_only=True):
 
 
 class Truth(Message, frozen=True, kw_only=True, tag="truth"):
-    """``world/truth``: every pose and this tick's contacts (never read by agents)."""
+    """``world/truth``: every pose and this tick's contacts (never read by agents).
+
+    It also carries what the world sent and received in the tick, for the
+    recorder: ``senses``, the tick's ``robot/<id>/sense`` messages, and ``cmds``,
+    the ``robot/<id>/cmd`` messages received during the tick (applied or not),
+    in (tick, robot) order.  It goes out with the next tick's senses, or at the
+    run's end (``WorldNode.finish``), once the tick's commands are in.
+    """
 
     tick: Tick
     t_s: NonNegative
@@ -164,6 +171,8 @@ class Truth(Message, frozen=True, kw_only=True, tag="truth"):
     contacts: list[Contact] = []
     malformed: int = 0
     """Malformed messages the world has received and ignored so far."""
+    senses: list[Sense] = []
+    cmds: list[Cmd] = []
 
 
 class WorldMap(Message, frozen=True, kw_only=True, tag="map"):

@@ -37,8 +37,11 @@ def parser() -> argparse.ArgumentParser:
                    help="also serve /scene, /tf and /events live to Foxglove on ws://127.0.0.1:PORT")
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower this process's CPU priority by N (os.nice): the recorder is off the "
-                        "critical path, so in lockstep the supervisor passes 10 and the agents "
-                        "and the world get the CPU first")
+                        "critical path")
+    p.add_argument("--idle", action="store_true",
+                   help="run under the SCHED_IDLE policy: only on CPU time that no other process "
+                        "wants (the supervisor passes it in lockstep, where the recorder catches "
+                        "up between ticks)")
     add_transport_arguments(p)
     return p
 
@@ -46,6 +49,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="recorder: %(message)s")
+    if args.idle:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     if args.nice:
         os.nice(args.nice)
     keys = Keys(args.run)
@@ -67,7 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 except CodecError:
                     pass
 
-        bus.subscribe(keys.everything(), on_message)
+        for key_expr in keys.recorded():
+            bus.subscribe(key_expr, on_message)
         bus.declare_token(keys.alive("recorder"))
         while not done.wait(0.5):
             pass

@@ -64,7 +64,11 @@ def package_versions() -> dict[str, str]:
 
 
 class Recorder:
-    """Writes one run to ``path``; subscribe with ``keys.everything()`` or call ``on_message``."""
+    """Writes one run to ``path``; subscribe it to ``keys.recorded()`` or call ``on_message``.
+
+    The senses and the commands come inside the world's truth and are written on
+    their own channels (``/robot/<id>/sense``, ``/robot/<id>/cmd``), as if received.
+    """
 
     def __init__(
         self, path: str | Path, keys: Keys, config: RunConfig, *,
@@ -175,17 +179,25 @@ class Recorder:
         """Record one message of the run (the Bus callback)."""
         if self.closed:
             return
-        rest = key[len(self.keys.prefix) + 1:] if key.startswith(self.keys.prefix + "/") else key
+        topic = self.keys.topic(key)
         try:
             message = decode_any(payload)
         except CodecError as error:
             self.malformed += 1
-            self.event(self._now, f"malformed message on {rest}: {error}", LogLevel.Warning)
+            self.event(self._now, f"malformed message on {topic[1:]}: {error}", LogLevel.Warning)
             return
         if isinstance(message, Truth):
+            for sense in message.senses:
+                self._record(self.keys.topic(self.keys.sense(sense.robot)), sense)
+            for cmd in message.cmds:
+                self._record(self.keys.topic(self.keys.cmd(cmd.robot)), cmd)
             self._on_truth(message)
             return
-        self._write(self._json_channel("/" + rest, type(message)), self._time_of(message),
+        self._record(topic, message)
+
+    def _record(self, topic: str, message: Message) -> None:
+        """One message on its own JSON channel."""
+        self._write(self._json_channel(topic, type(message)), self._time_of(message),
                     msgspec.json.encode(message))
         if isinstance(message, Sense):
             self._ir[message.robot] = message.ir_m

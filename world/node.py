@@ -1,8 +1,10 @@
 """The world node: the lockstep clock, the bodies and the IR sensors on the Bus.
 
-``begin_tick`` publishes the tick, every live robot's ``sense`` and the
-``truth``; the world then waits for every live robot's ``cmd`` of that tick
-(``ready``); ``end_tick`` integrates to the next tick.
+``begin_tick`` publishes every live robot's ``sense``, the tick, and the
+previous tick's ``truth``; the world then waits for every live robot's ``cmd``
+of that tick (``ready``); ``end_tick`` integrates to the next tick; ``finish``
+publishes the last tick's truth.  A tick's truth goes out one tick late
+because it carries the commands received during the tick (for the recorder).
 
 The rule for a silent agent: in lockstep, a robot whose agent sent no command
 for a tick stops (v = 0, omega = 0) for that tick.  In realtime, the robot
@@ -16,6 +18,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
+import msgspec
 import numpy as np
 
 from protocol.bus import Bus
@@ -76,6 +79,8 @@ class WorldNode:
         self.malformed = 0
         self.silent_ticks = 0
         self._cmds: dict[int, Cmd] = {}
+        self._received: list[Cmd] = []  # since the last truth, for the recorder
+        self._truth: Truth | None = None  # this tick's, published with the next tick's senses
         self.realtime, self.hold_ticks = realtime, hold_ticks
         self.missed = 0
         self.after_cmd: Callable[[], None] | None = None
@@ -100,6 +105,7 @@ class WorldNode:
             return
         if cmd.robot not in self.index:
             return
+        self._received.append(cmd)
         if cmd.tick == self.tick or (self.realtime and cmd.tick < self.tick and (
                 cmd.robot not in self._cmds or self._cmds[cmd.robot].tick < cmd.tick)):
             self._cmds[cmd.robot] = cmd
@@ -120,7 +126,7 @@ class WorldNode:
         self._pending = [c for c in self._pending if c.tick > self.tick]
 
     def begin_tick(self) -> None:
-        """Publish this tick: the clock, every live robot's sense, the truth."""
+        """Publish this tick: every live robot's sense and the clock; then the previous truth."""
         self._apply_commands()
         if self.realtime:
             self._cmds = {r: c for r, c in self._cmds.items() if self.tick - c.tick <= self.hold_ticks}
@@ -132,19 +138,37 @@ class WorldNode:
         ir = read_ir(self.poses, self.radii, self.layout, self.arena, self.rng)
         # the senses first: they start the tick's critical path; the clock and the truth
         # go to observers only
+        senses = []
         for i, rid in enumerate(self.ids):
             if self.alive[i]:
                 x, y, phi = self.poses[i]
-                self.bus.publish(self.keys.sense(rid), encode(Sense(
-                    tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
-                    phi=float(phi), ir_m=ir[i].tolist(), target=self.target)))
+                sense = Sense(tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
+                              phi=float(phi), ir_m=ir[i].tolist(), target=self.target)
+                self.bus.publish(self.keys.sense(rid), encode(sense))
+                senses.append(sense)
         self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
-        self.bus.publish(self.keys.truth(), encode(Truth(
+        self._publish_truth()
+        self._truth = Truth(
             tick=self.tick, t_s=t_s,
             robots=[RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]),
                                v=float(v), alive=bool(a))
                     for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
-            contacts=self.contacts, malformed=self.malformed)))
+            contacts=self.contacts, malformed=self.malformed, senses=senses)
+
+    def _publish_truth(self) -> None:
+        """The pending tick's truth, with the commands of that tick (or older) received so far."""
+        truth = self._truth
+        if truth is None:
+            return
+        cmds = sorted((c for c in self._received if c.tick <= truth.tick),
+                      key=lambda c: (c.tick, c.robot))
+        self._received = [c for c in self._received if c.tick > truth.tick]
+        self.bus.publish(self.keys.truth(), encode(msgspec.structs.replace(truth, cmds=cmds)))
+        self._truth = None
+
+    def finish(self) -> None:
+        """Publish the last tick's truth: call it once the last tick's commands are in."""
+        self._publish_truth()
 
     def ready(self) -> bool:
         """Every live robot has sent its cmd for this tick."""

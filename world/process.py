@@ -140,6 +140,8 @@ class WorldProcess:
                 self._await_commands(tick, self.tick_timeout)
             with self.bus.lock:
                 self.world.end_tick()
+        with self.bus.lock:
+            self.world.finish()
         span = clock[1] - clock[0]  # NaN when the run never reached timed_from
         self.bus.publish(self.keys.control(), encode(Control(
             action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,

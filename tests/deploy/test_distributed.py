@@ -46,6 +46,15 @@ def _diags(path: Path) -> list[Diag]:
             if isinstance(m, RecordedMessage) and m.topic.endswith("/diag")]
 
 
+def _wire(path: Path, kinds: tuple[str, ...]) -> dict[str, list[bytes]]:
+    """The recorded messages on ``/robot/<id>/<kind>``, per topic in log-time order."""
+    found: dict[str, list[tuple[int, bytes]]] = {}
+    for m in iter_messages(path):
+        if isinstance(m, RecordedMessage) and m.topic.rsplit("/", 1)[-1] in kinds:
+            found.setdefault(m.topic, []).append((m.log_time, m.data))
+    return {topic: [data for _, data in sorted(items)] for topic, items in found.items()}
+
+
 @pytest.mark.parametrize("name", PAPER)
 def test_lockstep_truth_is_identical_to_inprocess(name: str, tmp_path: Path) -> None:
     scenario = _scenario(name)
@@ -56,6 +65,12 @@ def test_lockstep_truth_is_identical_to_inprocess(name: str, tmp_path: Path) -> 
     b = read_recording(tmp_path / "lockstep.mcap")
     assert b.complete and len(b.truths) == scenario.ticks + 1
     assert a.truths == b.truths  # every pose and contact of every tick, bit for bit
+    # and every sense, state and command of every robot and tick (the senses and the commands
+    # reach the recorder inside the world's truth)
+    wire = _wire(tmp_path / "lockstep.mcap", ("sense", "state", "cmd"))
+    assert wire == _wire(tmp_path / "inprocess.mcap", ("sense", "state", "cmd"))
+    assert len(wire) == 3 * len(scenario.robots)
+    assert all(len(messages) == scenario.ticks + 1 for messages in wire.values())
     assert distributed.summary["phases"] == reference.summary["phases"]
     assert distributed.summary["processes"] == len(scenario.robots) + 2
 

@@ -106,6 +106,22 @@ def test_run_keys_and_recorder_subscription() -> None:
                                             ("formations/run1/robot/12/cmd", b"c12")]
 
 
+def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
+    """Those come inside the world's truth (one message a tick instead of 2N)."""
+    keys = Keys("run1")
+    bus = InProcessBus()
+    heard: Log = []
+    for expr in keys.recorded():
+        bus.subscribe(expr, _recorder(heard, "rec"))
+    wire = [keys.sense(3), keys.cmd(3), keys.state(3), keys.diag(3), keys.tick(), keys.truth(),
+            keys.world_map(), keys.team_command(), keys.run_config(), keys.control(), keys.event()]
+    for key in wire:
+        bus.publish(key, key.encode())
+    bus.pump()
+    assert [k for _, k, _ in heard] == wire[2:]
+    assert keys.topic(keys.sense(3)) == "/robot/3/sense"
+
+
 @pytest.mark.parametrize("bad", ["a//b", "/a", "a/", "a/b*"])
 def test_invalid_expression_rejected_on_subscribe(bad: str) -> None:
     with pytest.raises(zenoh.ZError):

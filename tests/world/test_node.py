@@ -1,4 +1,5 @@
-"""The world node's rules: a silent agent's robot stops; a dead one stays as a body."""
+"""The world node's rules: a silent agent's robot stops; a dead one stays as a body; a tick's
+truth carries its senses and the commands received in it."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from deploy.scenario import parse_scenario
 from protocol.bus import InProcessBus
 from protocol.codec import decode, encode
 from protocol.keys import Keys
-from protocol.messages import Cmd, Sense
+from protocol.messages import Cmd, Sense, Truth
 from world.node import WorldNode
 
 TWO = """
@@ -100,3 +101,35 @@ def test_a_dead_robot_gets_no_sense_and_stays_a_body() -> None:
     gap = np.hypot(*(world.poses[0, :2] - world.poses[1, :2])) - 0.2
     assert gap > -1e-9
     assert any(c.other == "robot" for c in world.contacts) or gap < 1e-6
+
+
+def test_a_ticks_truth_carries_its_senses_and_commands_and_the_last_waits_for_finish() -> None:
+    bus, keys, world = _world()
+    truths: list[Truth] = []
+    senses: dict[int, list[bytes]] = {0: [], 1: []}
+    bus.subscribe(keys.truth(), lambda key, payload: truths.append(decode(payload, Truth)))
+    for robot in (0, 1):
+        bus.subscribe(keys.sense(robot), lambda key, payload, r=robot: senses[r].append(payload))
+    world.begin_tick()
+    bus.pump()
+    assert truths == []  # tick 0's commands are not in yet
+    bus.publish(keys.cmd(1), encode(Cmd(tick=0, robot=1, v=0.1, omega=0.0)))
+    bus.publish(keys.cmd(7), encode(Cmd(tick=0, robot=7, v=0.1, omega=0.0)))  # not in the team
+    bus.publish(keys.cmd(0), encode(Cmd(tick=0, robot=0, v=0.2, omega=0.5)))
+    bus.pump()
+    world.end_tick()
+    world.begin_tick()
+    bus.pump()
+    assert [t.tick for t in truths] == [0]
+    first = truths[0]
+    assert [encode(s) for s in first.senses] == [senses[0][0], senses[1][0]]  # as sent
+    assert [(c.tick, c.robot, c.v, c.omega) for c in first.cmds] == [(0, 0, 0.2, 0.5), (0, 1, 0.1, 0.0)]
+    assert first.robots[0].x == 0.0  # the poses of tick 0, not of tick 1
+    _drive(bus, keys, world, [0, 1])
+    world.finish()
+    bus.pump()
+    assert [t.tick for t in truths] == [0, 1]
+    assert [c.robot for c in truths[1].cmds] == [0, 1] and len(truths[1].senses) == 2
+    world.finish()  # twice: nothing more
+    bus.pump()
+    assert len(truths) == 2
