@@ -18,7 +18,13 @@ from agents.params import Params
 from protocol.codec import CodecError, decode
 from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
-from protocol.transport import add_transport_arguments, config_from_args, stop_on_signals
+from protocol.transport import (
+    RECORDER_WAIT_S,
+    add_transport_arguments,
+    config_from_args,
+    mesh_peers,
+    stop_on_signals,
+)
 from protocol.zenoh_bus import ZenohBus
 
 log = logging.getLogger("agent")
@@ -60,10 +66,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         bus.subscribe(keys.control(), on_control)
         bus.watch_liveliness(keys.alive("robot", "*"), on_liveliness)
+        bus.await_peers(mesh_peers(args, len(config.robots)))
         bus.declare_token(keys.alive("robot", args.id))
         while not done.wait(0.5):
             pass
         node.close()
+        bus.await_gone(keys.alive("recorder"), RECORDER_WAIT_S)  # its last diag may be in flight
     except (TimeoutError, CodecError, ValueError) as error:
         print(f"agent {args.id}: {error}", file=sys.stderr)
         return 1

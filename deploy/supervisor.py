@@ -112,6 +112,7 @@ class Supervisor:
         self.extra = extra_args or {}
         self.announce = announce or (lambda text: print(text, file=sys.stderr))
         self.children: list[Child] = []
+        self._peer_endpoints: dict[str, str] = {}  # peer topology: each child's listen endpoint
         self.alive: set[str] = set()
         self.changed = threading.Condition(self.bus.lock)
         self.tick = 0
@@ -161,8 +162,8 @@ class Supervisor:
 
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
         transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
-        if self.topology == "peer":  # a mesh: peers link directly by gossip, the router idles
-            transport += ["--zmode", "peer"]
+        if self.topology == "peer":
+            transport += ["--zmode", "peer", *self._mesh_links(name)]
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
         if self.testbed is not None:
             argv = self.testbed.prefix(name) + argv
@@ -174,6 +175,18 @@ class Supervisor:
         self.children.append(child)
         self.announce(f"  started {name} (pid {process.pid})")
         return child
+
+    def _mesh_links(self, name: str) -> list[str]:
+        """A peer's place in a configured mesh: it listens on its own endpoint and connects to
+        every peer started before it, so each pair has one link, made once (the router idles).
+
+        Found by gossip instead, some pair of peers failed to link in 4 of 12 runs of 6 robots
+        (each side waiting for the other), and the mesh routes only over direct links."""
+        if name not in self._peer_endpoints:
+            self._peer_endpoints[name] = free_tcp_endpoint()
+        earlier = list(self._peer_endpoints)[:list(self._peer_endpoints).index(name)]
+        return ["--no-gossip", "--listen", self._peer_endpoints[name],
+                *[a for other in earlier for a in ("--connect", self._peer_endpoints[other])]]
 
     def _check_children(self) -> None:
         """Raise for the first child that exited with an error (exit 0 is a finished child)."""
@@ -195,16 +208,22 @@ class Supervisor:
                 self.changed.wait(0.1)
 
     def _wait_alive(self, names: set[str], timeout_s: float) -> None:
-        self._wait_until(lambda: names <= self.alive, lambda: (
-            f"no liveliness from {', '.join(sorted(names - self.alive))} within {timeout_s:.0f} s"),
-            timeout_s)
+        def failure() -> str:
+            missing = sorted(names - self.alive)
+            tails = [f"{c.name}: {c.error_tail(3) or '(no output)'}" for c in self.children
+                     if c.name.replace("agent ", "robot/") in missing]
+            return "\n".join([f"no liveliness from {', '.join(missing)} within {timeout_s:.0f} s",
+                              *tails])
+
+        self._wait_until(lambda: names <= self.alive, failure, timeout_s)
 
     def start(self) -> None:
         base = ["--run", self.run]
         self._spawn("recorder", "recording.process",
                     [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
                      *(RECORDER_IDLE if self.mode == "lockstep" else ())])
-        self._wait_alive({"recorder"}, START_TIMEOUT_S)
+        if self.topology != "peer":  # (a peer goes live only once linked to all the others)
+            self._wait_alive({"recorder"}, START_TIMEOUT_S)
         for robot in self.config.robots:
             self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),
                                                         "--mode", self.mode])

@@ -34,13 +34,15 @@ def add_transport_arguments(parser: argparse.ArgumentParser, default_mode: str =
                        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                        help="endpoint to listen on, e.g. tcp/127.0.0.1:0 (repeatable)")
+    group.add_argument("--no-gossip", dest="gossip", action="store_false",
+                       help="peer mode: link only to the --connect endpoints (no gossip scouting)")
     group.add_argument("--config", dest="zconfig", type=Path, metavar="FILE",
                        help="a zenoh JSON5 configuration file (the options above override it)")
 
 
 def zenoh_config(
     mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
-    config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS,
+    config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS, gossip: bool = True,
 ) -> zenoh.Config:
     """A zenoh Config with scouting off, explicit endpoints and the low-latency transport."""
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
@@ -48,8 +50,10 @@ def zenoh_config(
         config.insert_json5("transport/unicast/lowlatency", "true")
         config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("mode", json.dumps(mode))
+    if config_file is None or not _sets(config_file, "shared_memory"):
+        config.insert_json5("transport/shared_memory/enabled", "false")
     config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+    config.insert_json5("scouting/gossip/enabled", json.dumps(gossip and mode != "client"))
     config.insert_json5("transport/link/tx/lease", str(lease_ms))
     config.insert_json5("transport/link/tx/keep_alive", "4")
     if connect:
@@ -73,8 +77,19 @@ def _sets(config_file: Path, option: str) -> bool:
     return option in config_file.read_text()
 
 
+RECORDER_WAIT_S = 15.0
+"""At the end, how long a process keeps its session open for the recorder to finish."""
+
+
+def mesh_peers(args: argparse.Namespace, robots: int) -> int:
+    """The peers a process of a run with ``robots`` agents must be linked to before it goes
+    live: in peer mode every other process of the run (the agents, the world, the recorder
+    but itself); in client mode none (the router forwards everything)."""
+    return robots + 1 if args.zmode == "peer" else 0
+
+
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig)
+    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip)
 
 
 def stop_on_signals() -> threading.Event:

@@ -83,6 +83,24 @@ class ZenohBus:
         self._subscriptions.append(subscription)
         return subscription
 
+    def await_peers(self, count: int, timeout_s: float = 30.0) -> None:
+        """Peer mode: wait until this session has a direct link to ``count`` peers.
+
+        A peer mesh routes a message only over direct links (the router does not
+        forward between peers), so a process that goes live before its links are up
+        loses what is published to it meanwhile; TimeoutError if they never come.
+        """
+        started = time.monotonic()
+        shown = started
+        while (linked := len(list(self.session.info.peers_zid()))) < count:
+            now = time.monotonic()
+            if now - started > timeout_s:
+                raise TimeoutError(f"linked to {linked} of {count} peers within {timeout_s:.0f} s")
+            if now - shown > 5.0:
+                log.warning("linked to %d of %d peers after %.0f s", linked, count, now - started)
+                shown = now
+            time.sleep(0.02)
+
     # --- liveliness and queries ---------------------------------------------------
 
     def declare_token(self, key: str) -> None:
@@ -99,6 +117,16 @@ class ZenohBus:
 
         self._subscriptions.append(ZenohSubscription(
             self.session.liveliness().declare_subscriber(key_expr, deliver, history=True)))
+
+    def await_gone(self, key_expr: str, timeout_s: float) -> bool:
+        """Wait until no liveliness token matches ``key_expr``; False if one is still there
+        after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while any(reply.ok is not None for reply in self.session.liveliness().get(key_expr, timeout=1.0)):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
 
     def serve(self, key: str, payload: Callable[[], bytes]) -> None:
         """Answer queries on ``key`` with ``payload()`` (e.g. run/config)."""

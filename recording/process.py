@@ -11,6 +11,7 @@ import argparse
 import logging
 import os
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,14 +19,19 @@ from pathlib import Path
 from protocol.codec import CodecError, decode
 from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
-from protocol.transport import add_transport_arguments, config_from_args, stop_on_signals
+from protocol.transport import add_transport_arguments, config_from_args, mesh_peers, stop_on_signals
 from protocol.zenoh_bus import ZenohBus
 from recording.recorder import Recorder
 
 log = logging.getLogger("recorder")
 
 GRACE_S = 0.3
-"""After the world's end, how long the last agents' messages may still arrive."""
+"""After the world's last truth, how long the last agents' messages may still arrive."""
+
+DRAIN_S = 10.0
+"""After the world's end, the longest wait for its last truth: each key expression has its
+own delivery thread, so the end (on run/control) can overtake a backlog of world/truth
+(the recorder runs under SCHED_IDLE in lockstep and may be behind)."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -62,21 +68,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns(),
                             live_port=args.live)
 
+        end: list[int] = []  # the world's last tick, once its end is heard
+        drained = threading.Event()
+
         def on_message(key: str, payload: bytes) -> None:
             assert recorder is not None
             recorder.on_message(key, payload)
             if key == keys.control():
                 try:
-                    if decode(payload, Control).action == "end":
-                        done.set()
+                    control = decode(payload, Control)
                 except CodecError:
-                    pass
+                    return
+                if control.action == "end":
+                    end.append(control.tick)
+                    done.set()
+            if end and recorder.last_tick >= end[0]:
+                drained.set()
 
         for key_expr in keys.recorded():
             bus.subscribe(key_expr, on_message)
+        bus.await_peers(mesh_peers(args, len(config.robots)))
         bus.declare_token(keys.alive("recorder"))
         while not done.wait(0.5):
             pass
+        if end and not drained.wait(DRAIN_S):
+            print(f"recorder: the world's last truth (tick {end[0]}) did not come within "
+                  f"{DRAIN_S:.0f} s of its end", file=sys.stderr)
         time.sleep(GRACE_S)
     except (TimeoutError, CodecError, OSError) as error:
         print(f"recorder: {error}", file=sys.stderr)

@@ -86,6 +86,7 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self.messages = 0
         self.malformed = 0
+        self.last_tick = -1  # of the latest truth written
         self.closed = False
         self._flush_every = max(1, round(1.0 / config.dt))
         self._radii = {r.id: r.radius for r in config.robots}
@@ -223,6 +224,7 @@ class Recorder:
     def _on_truth(self, truth: Truth) -> None:
         t = truth.t_s
         self._now = t
+        self.last_tick = max(self.last_tick, truth.tick)
         while self._marks and self._marks[0][0] <= truth.tick:
             self.event(t, self._marks.pop(0)[1], LogLevel.Warning, "faults")
         for command in [c for c in self._pending if c.tick <= truth.tick]:

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
-from protocol.transport import add_transport_arguments, config_from_args
+from protocol.transport import RECORDER_WAIT_S, add_transport_arguments, config_from_args, mesh_peers
 from protocol.zenoh_bus import ZenohBus
 from world.node import WorldNode
 
@@ -156,11 +156,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
         process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout, args.speed)
+        bus.await_peers(mesh_peers(args, len(config.robots)))
         bus.declare_token(keys.alive("world"))
         while not process.started.wait(0.5):
             pass
         ticks = args.ticks if args.ticks is not None else config.ticks
         process.run(ticks)
+        # the links stay open until the recorder has gone (it goes once it has the last truth):
+        # as peers, closing them at once lost the last truths in 2 of 3 16-robot runs
+        if not bus.await_gone(keys.alive("recorder"), RECORDER_WAIT_S):
+            log.warning("the recorder was still there %.0f s after the end", RECORDER_WAIT_S)
         if process.world.missed:
             log.info("%d robot-ticks without a fresh command", process.world.missed)
     except (TimeoutError, CodecError, ValueError) as error:

@@ -88,6 +88,26 @@ def test_realtime_converges(name: str, tmp_path: Path) -> None:
         assert phase["settling_s"] <= 1.2 * phase["deadline_s"], phase
 
 
+@pytest.mark.parametrize("topology", ["router", "peer"])
+def test_a_16_robot_team_is_recorded_whole_over_either_topology(topology: str, tmp_path: Path) -> None:
+    """Every tick's truth (16 senses and commands: over zenoh's 3 KB shared-memory threshold)
+    and every robot's last diagnostic reach the file; no lockstep tick times out. As peers,
+    the mesh is configured (each pair linked once, before any process goes live)."""
+    scenario = _scenario("column-16")
+    out = tmp_path / f"{topology}.mcap"
+    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
+                             topology=topology)
+    recording = read_recording(out)
+    assert [t.tick for t in recording.truths] == list(range(scenario.ticks + 1))
+    assert {d.robot for d in _diags(out) if d.tick == scenario.ticks} == {r.id for r in scenario.robots}
+    end = [msgspec.json.decode(m.data) for m in iter_messages(out)
+           if isinstance(m, RecordedMessage) and m.topic == "/run/control"]
+    assert [c["timeouts"] for c in end if c["action"] == "end"] == [0]
+    reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
+    assert read_recording(tmp_path / "inprocess.mcap").truths == recording.truths
+    assert result.summary["phases"] == reference.summary["phases"]
+
+
 def test_what_an_agent_receives_per_tick_does_not_grow_with_the_team(tmp_path: Path) -> None:
     per_tick = {}
     for n in (4, 16):
