@@ -26,7 +26,8 @@ def report(path: str | Path) -> dict[str, Any]:
         recording.poses(), recording.contacts(), phases, [r.radius for r in config.robots],
         config.dt, alive=recording.alive(),
         reattach=bool(config.params.get("reattach_on_leader_loss", True)),
-        scenario=config.scenario, mode=run.get("mode", "?"), seed=config.seed,
+        scenario=config.scenario, mode=run.get("mode", "?"),
+        **({"topology": run["topology"]} if "topology" in run else {}), seed=config.seed,
         paper_literal=run.get("paper_literal") == "true", wall_s=round((last - first) / 1e9, 4))
     summary["links"] = link_totals(list(recording.last_diag.values()))
     summary["recording"] = str(path)

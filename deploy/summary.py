@@ -52,7 +52,9 @@ def _m(value: float | None) -> str:
 def render_text(summary: dict[str, Any]) -> str:
     """A human summary of one run."""
     lines = [
-        f"scenario {summary['scenario']}  mode {summary['mode']}  seed {summary['seed']}",
+        f"scenario {summary['scenario']}  mode {summary['mode']}"
+        + (f" ({summary['topology']})" if summary.get("topology") else "")
+        + f"  seed {summary['seed']}",
         f"  {summary['ticks']} ticks ({summary['sim_s']:.1f} s sim) in {summary['wall_s']:.2f} s wall"
         f"  ({summary['ticks'] / max(summary['wall_s'], 1e-9):,.0f} ticks/s)",
         f"  collisions {summary['collisions']}  min separation {_m(summary['min_separation_m'])} m",

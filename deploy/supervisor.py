@@ -48,6 +48,25 @@ realtime: niced, a 64-robot run lost 4 whole ticks (likely a starved recorder's 
 blocking its publishers)."""
 
 
+PEER_MAX_ROBOTS = 16
+"""Topology "auto": a peer mesh up to this many robots, a router above. Measured here (lockstep,
+ticks/s): 6 robots peer 479-530 against router 420-439, 16 robots peer 199-218 against router
+183-189; realtime 20 Hz, 32 robots: both hold it, the mesh on 1.09 cores against 0.70; 64
+robots: the router holds it, the mesh does not (17.4 ticks/s)."""
+
+
+def resolve_topology(topology: str, robots: int, netns: bool) -> str:
+    """``auto`` -> ``peer`` for up to PEER_MAX_ROBOTS robots, else ``router``; network
+    namespaces always use the router on their bridge."""
+    if topology not in ("auto", "router", "peer"):
+        raise ValueError(f"topology must be 'auto', 'router' or 'peer', got {topology!r}")
+    if netns:
+        return "router"
+    if topology == "auto":
+        return "peer" if robots <= PEER_MAX_ROBOTS else "router"
+    return topology
+
+
 class SupervisorError(RuntimeError):
     """A child failed or never came up; the message names it and quotes its error."""
 
@@ -88,17 +107,16 @@ class Supervisor:
     def __init__(self, scenario: Scenario, params: Params, mode: str, out: Path,
                  connect: Sequence[str] = (), paper_literal: bool = False,
                  extra_args: dict[str, list[str]] | None = None,
-                 announce: Callable[[str], None] | None = None, topology: str = "router",
+                 announce: Callable[[str], None] | None = None, topology: str = "auto",
                  testbed: NetworkNamespaces | None = None) -> None:
-        if topology not in ("router", "peer"):
-            raise ValueError(f"topology must be 'router' or 'peer', got {topology!r}")
-        self.topology = topology
+        self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None)
         self.testbed = testbed
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
         self.keys = Keys(self.run)
         self.config = run_config(scenario, self.run, params,
-                                 run_metadata(scenario, mode, paper_literal))
+                                 {**run_metadata(scenario, mode, paper_literal),
+                                  "topology": self.topology})
         if connect:
             self.endpoints = list(connect)
             self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
@@ -343,7 +361,7 @@ def run_distributed(
     scenario: Scenario, params: Params, *, mode: str = "lockstep", out: Path | None = None,
     connect: Sequence[str] = (), paper_literal: bool = False,
     extra_args: dict[str, list[str]] | None = None,
-    progress: Callable[[int, int], None] | None = None, topology: str = "router",
+    progress: Callable[[int, int], None] | None = None, topology: str = "auto",
     announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.

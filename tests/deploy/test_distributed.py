@@ -214,3 +214,15 @@ def test_no_process_outlives_a_killed_supervisor(tmp_path: Path) -> None:
         supervisor.send_signal(signal.SIGKILL)
         supervisor.wait(10)
     assert _wait_gone(children) == [], "children survived their supervisor"
+
+
+def test_the_auto_topology_is_a_mesh_for_small_teams_and_a_router_for_large() -> None:
+    from deploy.supervisor import PEER_MAX_ROBOTS, resolve_topology
+
+    assert resolve_topology("auto", 6, netns=False) == "peer"
+    assert resolve_topology("auto", PEER_MAX_ROBOTS, netns=False) == "peer"
+    assert resolve_topology("auto", PEER_MAX_ROBOTS + 1, netns=False) == "router"
+    assert resolve_topology("peer", 64, netns=False) == "peer"
+    assert resolve_topology("auto", 6, netns=True) == "router"  # the router on the bridge
+    with pytest.raises(ValueError, match="topology must be"):
+        resolve_topology("mesh", 6, netns=False)
