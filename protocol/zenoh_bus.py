@@ -161,4 +161,8 @@ class ZenohBus:
         for publisher in self._publishers.values():
             with contextlib.suppress(zenoh.ZError):
                 publisher.undeclare()
-        self.session.close()  # type: ignore[no-untyped-call]
+        try:
+            self.session.close()  # type: ignore[no-untyped-call]
+        except zenoh.ZError as error:  # e.g. "close operation timed out" on a saturated machine:
+            # the process is leaving anyway, and its links die with it
+            log.warning("zenoh session close: %s", error)
