@@ -1,6 +1,6 @@
 """Distributed runs (one OS process per robot, over Zenoh): throughput, latency, limits, memory.
 
-Usage: .venv/bin/python benchmarks/bench_distributed.py [--quick] [--repeats N]
+Usage: .venv/bin/python benchmarks/bench_distributed.py [--quick] [--repeats N] [--sizes N,N,...]
 
 Prints, in one run:
 1. lockstep ticks/s for 6 robots (fig12-hexagon, 40 s sim) and 16 robots
@@ -707,6 +707,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="1 repeat, realtime up to 32 robots, shorter runs")
     parser.add_argument("--repeats", type=int, help="repeats of each lockstep measurement (default 3; quick 1)")
+    parser.add_argument("--sizes", type=lambda text: [int(n) for n in text.split(",")], metavar="N,N,...",
+                        help="the realtime ladder's team sizes (default 8,16,32,48,64,80,96; quick 8,16,32)")
     args = parser.parse_args()
     repeats = args.repeats or (1 if args.quick else 3)
     rt_repeats = 2 if args.quick else 3
@@ -714,7 +716,7 @@ def main() -> None:
     hexagon = replace(load_scenario("fig12-hexagon"), duration_s=40.0)
     column16 = load_scenario(str(ROOT / "tests" / "cases" / "column-16.toml"))
     cases = [("6 fig12-hexagon", hexagon), ("16 column", replace(column16, duration_s=20.0))]
-    sizes = [8, 16, 32] if args.quick else [8, 16, 32, 48, 64, 80, 96]
+    sizes = args.sizes or ([8, 16, 32] if args.quick else [8, 16, 32, 48, 64, 80, 96])
     rounds, passes = 2000, 1 if args.quick else 3
     print(f"bench_distributed: {os.cpu_count()} cores, python {sys.version.split()[0]}, "
           f"load average {os.getloadavg()[0]:.2f} at start, repeats {repeats}")
@@ -722,14 +724,15 @@ def main() -> None:
         tmp = Path(name)
         memory_scenario = replace(column16, duration_s=30.0 if args.quick else 60.0)
         idle = memory_kb("self")  # first, so that the supervisor is as fresh as a CLI run's
+        # each section is printed as soon as it is measured: a later one that hangs loses nothing
         memory = timed("4. memory", lambda: distributed(memory_scenario, tmp / "memory.mcap", memory=True))
+        print_memory(memory, memory_scenario, idle)
         pongs = timed("2. ping-pong", lambda: ping_pong(rounds, passes))
+        print_ping_pong(pongs, rounds, passes)
         tables = timed("1. lockstep", lambda: lockstep_table(cases, repeats, tmp))
+        print_lockstep(tables, pongs[0][1])
         ladder = timed("3. realtime", lambda: realtime_ladder(sizes, rt_repeats, tmp))
-    print_lockstep(tables, pongs[0][1])
-    print_ping_pong(pongs, rounds, passes)
-    print_realtime(ladder, rt_repeats)
-    print_memory(memory, memory_scenario, idle)
+        print_realtime(ladder, rt_repeats)
     print(f"\ntotal {time.perf_counter() - began:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
 
 
