@@ -2,12 +2,18 @@
 
 Sessions never depend on multicast scouting: endpoints are explicit, loopback
 by default.  The liveliness lease is short (1 s) so that a frozen or cut-off
-process is seen gone within about a second (design.md, notes.md).  Zenoh's
-low-latency unicast transport is on (a put is written to the link by the
-publishing thread, not handed to a tx thread; zenoh requires QoS off with it):
-measured, it cut a ping-pong round trip from ~325 to ~256 us and the CPU per
-delivery by a fifth.  A ``--config`` file that sets
-``transport/unicast/lowlatency`` itself keeps its own choice.
+process is seen gone within about a second (design.md, notes.md).
+
+Peers use zenoh's low-latency unicast transport (a put is written to the link
+by the publishing thread, not handed to a tx thread; zenoh requires QoS off
+with it): it cut a ping-pong round trip from ~325 to ~256 us, and a 6-robot
+mesh went from 437-484 to 495-521 ticks/s.  Clients and routers do not: over
+the router it gained nothing in lockstep (428-436 either way) and cost an
+80-robot realtime team 0.2-9.9 % of its commands (0-0.01 % without), the
+router's fan-out then running in its receiving threads.  Shared memory is off:
+a 16-robot truth crosses its 3 KB threshold, and a closing publisher's
+payloads in flight were lost.  A ``--config`` file that names ``lowlatency``
+or ``shared_memory`` keeps its own choice.
 """
 
 from __future__ import annotations
@@ -44,9 +50,10 @@ def zenoh_config(
     mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
     config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS, gossip: bool = True,
 ) -> zenoh.Config:
-    """A zenoh Config with scouting off, explicit endpoints and the low-latency transport."""
+    """A zenoh Config with scouting off, explicit endpoints, the low-latency transport for
+    peers, and no shared memory."""
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
-    if config_file is None or not _sets(config_file, "lowlatency"):
+    if mode == "peer" and (config_file is None or not _sets(config_file, "lowlatency")):
         config.insert_json5("transport/unicast/lowlatency", "true")
         config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("mode", json.dumps(mode))
