@@ -66,8 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         bus.subscribe(keys.control(), on_control)
         bus.watch_liveliness(keys.alive("robot", "*"), on_liveliness)
-        bus.await_peers(mesh_peers(args, len(config.robots)))
-        bus.declare_token(keys.alive("robot", args.id))
+        bus.go_live(keys.alive("robot", args.id), mesh_peers(args, len(config.robots)))
         while not done.wait(0.5):
             pass
         node.close()

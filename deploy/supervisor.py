@@ -200,11 +200,12 @@ class Supervisor:
 
         Found by gossip instead, some pair of peers failed to link in 4 of 12 runs of 6 robots
         (each side waiting for the other), and the mesh routes only over direct links."""
-        if name not in self._peer_endpoints:
+        if name not in self._peer_endpoints:  # a restarted agent keeps its endpoint
             self._peer_endpoints[name] = free_tcp_endpoint()
-        earlier = list(self._peer_endpoints)[:list(self._peer_endpoints).index(name)]
-        return ["--no-gossip", "--listen", self._peer_endpoints[name],
-                *[a for other in earlier for a in ("--connect", self._peer_endpoints[other])]]
+        own = self._peer_endpoints[name]
+        names = list(self._peer_endpoints)
+        earlier = [self._peer_endpoints[other] for other in names[:names.index(name)]]
+        return ["--no-gossip", "--listen", own, *[a for e in earlier for a in ("--connect", e)]]
 
     def _check_children(self) -> None:
         """Raise for the first child that exited with an error (exit 0 is a finished child)."""

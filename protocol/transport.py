@@ -53,11 +53,12 @@ def zenoh_config(
     """A zenoh Config with scouting off, explicit endpoints, the low-latency transport for
     peers, and no shared memory."""
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
-    if mode == "peer" and (config_file is None or not _sets(config_file, "lowlatency")):
+    named = config_file.read_text() if config_file else ""  # options the file sets itself
+    if mode == "peer" and "lowlatency" not in named:
         config.insert_json5("transport/unicast/lowlatency", "true")
         config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("mode", json.dumps(mode))
-    if config_file is None or not _sets(config_file, "shared_memory"):
+    if "shared_memory" not in named:
         config.insert_json5("transport/shared_memory/enabled", "false")
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", json.dumps(gossip and mode != "client"))
@@ -77,11 +78,6 @@ def zenoh_config(
     elif mode == "router":
         config.insert_json5("listen/endpoints", json.dumps([]))
     return config
-
-
-def _sets(config_file: Path, option: str) -> bool:
-    """Whether a JSON5 config file names ``option`` (a key of zenoh's configuration)."""
-    return option in config_file.read_text()
 
 
 RECORDER_WAIT_S = 15.0

@@ -103,6 +103,11 @@ class ZenohBus:
 
     # --- liveliness and queries ---------------------------------------------------
 
+    def go_live(self, key: str, peers: int = 0) -> None:
+        """Declare this process's liveliness token ``key``, once linked to ``peers`` peers."""
+        self.await_peers(peers)
+        self.declare_token(key)
+
     def declare_token(self, key: str) -> None:
         """A liveliness token: peers see this process appear, and see it die."""
         self._tokens.append(self.session.liveliness().declare_token(key))

@@ -87,8 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         for key_expr in keys.recorded():
             bus.subscribe(key_expr, on_message)
-        bus.await_peers(mesh_peers(args, len(config.robots)))
-        bus.declare_token(keys.alive("recorder"))
+        bus.go_live(keys.alive("recorder"), mesh_peers(args, len(config.robots)))
         while not done.wait(0.5):
             pass
         if end and not drained.wait(DRAIN_S):

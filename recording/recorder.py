@@ -90,6 +90,8 @@ class Recorder:
         self.closed = False
         self._flush_every = max(1, round(1.0 / config.dt))
         self._radii = {r.id: r.radius for r in config.robots}
+        self._bundled = {r.id: (keys.topic(keys.sense(r.id)), keys.topic(keys.cmd(r.id)))
+                         for r in config.robots}  # the channels of the truth's senses and cmds
         self._relations = list(config.relations)
         self._target = config.target
         self._ir: dict[int, list[float]] = {}
@@ -189,9 +191,9 @@ class Recorder:
             return
         if isinstance(message, Truth):
             for sense in message.senses:
-                self._record(self.keys.topic(self.keys.sense(sense.robot)), sense)
+                self._record(self._bundled[sense.robot][0], sense)
             for cmd in message.cmds:
-                self._record(self.keys.topic(self.keys.cmd(cmd.robot)), cmd)
+                self._record(self._bundled[cmd.robot][1], cmd)
             self._on_truth(message)
             return
         self._record(topic, message)

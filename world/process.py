@@ -156,8 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
         process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout, args.speed)
-        bus.await_peers(mesh_peers(args, len(config.robots)))
-        bus.declare_token(keys.alive("world"))
+        bus.go_live(keys.alive("world"), mesh_peers(args, len(config.robots)))
         while not process.started.wait(0.5):
             pass
         ticks = args.ticks if args.ticks is not None else config.ticks
