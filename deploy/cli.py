@@ -98,8 +98,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="realtime: sim seconds per wall second (default 1)")
     run.add_argument("--topology", choices=["auto", "router", "peer"], default="auto",
                      help="router: every process a client of one router; peer: a configured mesh "
-                          "(each pair linked directly); auto (default): peer up to 16 robots, "
-                          "router above (the mesh is faster for small teams, the router scales)")
+                          "(each pair linked directly); auto (default): peer up to 16 robots without "
+                          "process faults, else router (the mesh is faster for small teams, the "
+                          "router scales and re-links a frozen or restarted agent)")
     run.add_argument("--netns", type=float, nargs="?", const=0.0, metavar="LOSS",
                      help="every process in its own network namespace (root; iproute2, nftables), "
                           "optionally with this packet loss on every link, e.g. --netns 0.1")

@@ -55,15 +55,19 @@ ticks/s): 6 robots peer 479-530 against router 420-439, 16 robots peer 199-218 a
 robots: the router holds it, the mesh does not (17.4 ticks/s)."""
 
 
-def resolve_topology(topology: str, robots: int, netns: bool) -> str:
-    """``auto`` -> ``peer`` for up to PEER_MAX_ROBOTS robots, else ``router``; network
-    namespaces always use the router on their bridge."""
+def resolve_topology(topology: str, robots: int, netns: bool, process_faults: bool = False) -> str:
+    """``auto`` -> ``peer`` for up to PEER_MAX_ROBOTS robots without process faults, else
+    ``router``; network namespaces always use the router on their bridge.
+
+    Process faults take the router: a frozen or restarted peer must re-link to every other,
+    and in one of 5 runs of column-freeze as a mesh robot 1 was seen back 9 s after its
+    resume and the column never re-formed (over the router it always does)."""
     if topology not in ("auto", "router", "peer"):
         raise ValueError(f"topology must be 'auto', 'router' or 'peer', got {topology!r}")
     if netns:
         return "router"
     if topology == "auto":
-        return "peer" if robots <= PEER_MAX_ROBOTS else "router"
+        return "peer" if robots <= PEER_MAX_ROBOTS and not process_faults else "router"
     return topology
 
 
@@ -109,7 +113,8 @@ class Supervisor:
                  extra_args: dict[str, list[str]] | None = None,
                  announce: Callable[[str], None] | None = None, topology: str = "auto",
                  testbed: NetworkNamespaces | None = None) -> None:
-        self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None)
+        self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None,
+                                         bool(scenario.process_faults))
         self.testbed = testbed
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")

@@ -224,5 +224,6 @@ def test_the_auto_topology_is_a_mesh_for_small_teams_and_a_router_for_large() ->
     assert resolve_topology("auto", PEER_MAX_ROBOTS + 1, netns=False) == "router"
     assert resolve_topology("peer", 64, netns=False) == "peer"
     assert resolve_topology("auto", 6, netns=True) == "router"  # the router on the bridge
+    assert resolve_topology("auto", 4, netns=False, process_faults=True) == "router"
     with pytest.raises(ValueError, match="topology must be"):
         resolve_topology("mesh", 6, netns=False)
