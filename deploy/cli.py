@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import json
 import sys
 from collections.abc import Sequence
@@ -19,6 +20,8 @@ from deploy.summary import render_text
 from deploy.supervisor import SupervisorError, run_distributed
 from protocol.faults import FOREVER, FaultRule
 from recording.reader import RecordingError
+
+LAYOUT = Path(str(importlib.resources.files("recording") / "layouts" / "formations-layout.json"))
 
 
 def _override(text: str) -> tuple[str, float | bool]:
@@ -171,6 +174,9 @@ def _parser() -> argparse.ArgumentParser:
         sub.add_parser(name, help=what[1], add_help=False)
 
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
+    layout = sub.add_parser("layout", help="write the Foxglove layout (import it in Foxglove's Layout menu)")
+    layout.add_argument("--out", type=Path, default=Path("formations-layout.json"), metavar="FILE",
+                        help="where to write it (default formations-layout.json; - for stdout)")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
     return parser
@@ -231,6 +237,20 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _layout(out: Path) -> int:
+    text = LAYOUT.read_text()
+    if str(out) == "-":
+        print(text, end="")
+        return 0
+    try:
+        out.write_text(text)
+    except OSError as error:
+        raise ScenarioError(f"--out {out}: cannot write the layout ({error.strerror}); "
+                            "choose a writable path") from None
+    print(out)
+    return 0
+
+
 PROCESSES = {
     "world": ("world.process", "the world process (what the supervisor starts; see --help)"),
     "agent": ("agents.process", "one robot's process: formations agent --id N --run RUN ..."),
@@ -260,6 +280,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")
             return 0
+        if args.command == "layout":
+            return _layout(args.out)
         if args.command == "params":
             if args.markdown:
                 print("| name | symbol | unit | default | meaning |\n|---|---|---|---|---|")

@@ -8,6 +8,7 @@ field by field in the README.
 from __future__ import annotations
 
 import difflib
+import importlib.resources
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -19,7 +20,7 @@ from agents.params import Params
 from protocol.faults import FaultRule
 from protocol.messages import Relation, RobotSpec, SensorSpec, WorldMap
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIO_DIR = Path(str(importlib.resources.files("scenarios")))
 DEFAULT_SCENARIO = "fig9-diamond-column"
 
 

@@ -273,9 +273,8 @@ class LiveView:
     """
 
     def __init__(self, port: int) -> None:
-        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
-
         import foxglove
+        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
 
         self.server = foxglove.start_server(name="attractor-formations", port=port)
         self.channels: dict[str, Any] = {

@@ -112,7 +112,7 @@ def test_cli_bad_file_exits_2_with_the_message(tmp_path: Path) -> None:
     assert "team.start" in result.stderr and "3 robots" in result.stderr
 
 
-@pytest.mark.parametrize("command", ["run", "report", "render", "sweep", "scenarios", "params",
+@pytest.mark.parametrize("command", ["run", "report", "render", "sweep", "scenarios", "params", "layout",
                                      "world", "agent", "record"])
 def test_every_command_has_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_info:

@@ -17,7 +17,7 @@ from recording import render as render_module
 from recording.reader import Recording, read_recording
 from recording.render import heading_figure, moments, read_streams, render, run_phases, snapshot_figure
 
-LAYOUT = Path(__file__).parents[2] / "foxglove" / "formations-layout.json"
+LAYOUT = Path(__file__).parents[2] / "recording" / "layouts" / "formations-layout.json"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 

@@ -1,0 +1,1 @@
+"""The scenario files of the paper's figures (TOML), shipped as package data."""
