@@ -178,7 +178,7 @@ def _parser() -> argparse.ArgumentParser:
     layout.add_argument("--out", type=Path, default=Path("formations-layout.json"), metavar="FILE",
                         help="where to write it (default formations-layout.json; - for stdout)")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
-    params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
+    params.add_argument("--markdown", action="store_true", help="as a Markdown table (docs/parameters.md's)")
     return parser
 
 

@@ -121,8 +121,8 @@ def test_every_command_has_help(command: str, capsys: pytest.CaptureFixture[str]
     assert f"formations {command}" in capsys.readouterr().out
 
 
-def test_the_readme_parameter_table_is_the_code_s(capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_documented_parameter_table_is_the_code_s(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["params", "--markdown"]) == 0
     table = capsys.readouterr().out.strip()
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    assert table in readme, "README's parameter table is stale: paste `formations params --markdown`"
+    page = (Path(__file__).resolve().parents[2] / "docs" / "parameters.md").read_text()
+    assert table in page, "docs/parameters.md's table is stale: paste `formations params --markdown`"
