@@ -180,7 +180,7 @@ def decide(
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
-        lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
+        lambda_s = dyn.obstacle_strength(d_s, p.beta_1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))

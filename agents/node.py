@@ -97,6 +97,8 @@ class AgentNode:
         self._leader_subs: dict[int, Subscription] = {}
         self._pending: list[TeamCommand] = []
         self._seen_commands: set[int] = set()
+        self.command_seq = 0
+        """The seq of the last team command applied (0: the run's initial formation)."""
         self._improvised: set[int] = set()
         self._effective: Relation | None = None
         self._assigned_then: Relation = self.relation
@@ -139,6 +141,7 @@ class AgentNode:
         for command in sorted(due, key=lambda c: c.seq):
             for r in command.relations or []:
                 self.team[r.robot] = r
+            self.command_seq = max(self.command_seq, command.seq)
         self.relation = self.team[self.id]
         self._follow(self.effective_relation().leader)
         self._unfollow_unused()
@@ -365,7 +368,7 @@ class AgentNode:
                 received=link.received, stale=link.stale, malformed=self.stats.malformed,
                 messages=self.stats.messages, dropped=link.dropped, delayed=link.delayed,
                 duplicated=link.duplicated, reordered=link.reordered, leader_age=age,
-                leader_losses=self.stats.leader_losses,
+                leader_losses=self.stats.leader_losses, command=self.command_seq,
                 field_obstacles=np.round(f_obstacles, 4).tolist(),
                 field_formation=np.round(f_formation, 4).tolist(),
                 field_total=np.round(f_obstacles + f_formation, 4).tolist())))

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 
-def _p(default: float | bool, symbol: str, unit: str, doc: str) -> Any:
+def _p(default: float | bool | None, symbol: str, unit: str, doc: str) -> Any:
     return field(default=default, metadata={"symbol": symbol, "unit": unit, "doc": doc})
 
 
@@ -36,7 +36,7 @@ class Params:
     mu: float = _p(0.1, "mu", "m", "sigmoid width of k_app, eq. 4")
     k_col: float = _p(2.0, "k_col", "1/s", "column attractor strength, eq. 6")
     k_oblique: float = _p(2.0, "k_oblique", "1/s", "oblique attractor strength, eq. 8")
-    beta1: float = _p(1 / (3.5 * 0.05), "beta_1", "1/s", "force-let strength, eq. 12")
+    beta1: float | None = _p(None, "beta_1", "1/s", "force-let strength, eq. 12")
     beta2: float = _p(0.2, "beta_2", "m", "force-let decay length, eq. 12")
     lambda_tar: float = _p(1.0, "lambda_tar", "1/s", "target attractor strength (team leader)")
     q_heading: float = _p(0.005, "Q", "rad^2/s", "heading noise variance, f_stoch of eq. 14")
@@ -66,11 +66,17 @@ class Params:
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"parameter {f.name} must be finite, got {value}")
         for name in ("leader_timeout_s", "diag_period_s", "dt", "k_line", "mu", "k_col", "k_oblique",
                      "beta2", "c_v", "t2c", "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
-        for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius",
+        if self.beta1 is not None and not self.beta1 >= 0:
+            raise ValueError(f"parameter beta1 must be >= 0, got {self.beta1}")
+        for name in ("q_heading", "q_velocity", "lambda_tar", "v_cruise", "arrive_radius",
                      "mask_tolerance", "give_way_fraction", "delta_psi"):
             if not getattr(self, name) >= 0:  # also rejects NaN
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
@@ -78,6 +84,11 @@ class Params:
             raise ValueError(f"parameter v_min must be finite, got {self.v_min}")
         if self.v_min > self.v_max:
             raise ValueError(f"v_min {self.v_min} must not exceed v_max {self.v_max}")
+
+    @property
+    def beta_1(self) -> float:
+        """beta_1 of eq. 12: as set, else 1/(3.5 dt) (design.md section 5.1), so it follows dt."""
+        return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
         """The same constants with every correction C1-C6 off (the paper as written)."""
@@ -92,14 +103,17 @@ class Params:
         return replace(self, **overrides)  # type: ignore[arg-type]
 
     def as_dict(self) -> dict[str, float | bool]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every parameter that has a value (an unset derived one, such as beta1, is left out)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
 
 def parameter_table() -> list[tuple[str, str, str, str, str]]:
     """(name, paper symbol, unit, default, meaning) for every parameter: the README's table."""
     defaults = Params()
 
-    def shown(value: float | bool) -> str:
+    def shown(value: float | bool | None) -> str:
+        if value is None:
+            return "1/(3.5 dt)"
         return str(value).lower() if isinstance(value, bool) else f"{value:.6g}"
 
     return [

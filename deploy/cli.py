@@ -4,21 +4,32 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
-from agents.params import Params, parameter_table
+from agents.params import parameter_table
 from deploy.netns import NetnsError
 from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
-from deploy.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, paper_scenarios
+from deploy.scenario import DEFAULT_SCENARIO, Override, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
 from deploy.supervisor import SupervisorError, run_distributed
-from protocol.faults import FOREVER, FaultRule
+from protocol.faults import FOREVER
 from recording.reader import RecordingError
+
+EXIT_OK = 0
+"""A complete run (or report) whose summary says what happened."""
+EXIT_BAD_INPUT = 2
+"""Bad input (a scenario, an option, a file): nothing ran."""
+EXIT_INCOMPLETE = 3
+"""The run failed or is incomplete (ticks missing, ended before its duration): see the summary."""
+MAX_SWEEP_SEEDS = 1000
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$"
+                      r"|^unixsock-stream/.+$")
 
 
 def _override(text: str) -> tuple[str, float | bool]:
@@ -46,7 +57,20 @@ def _sweep(args: argparse.Namespace) -> int:
 
     from deploy.sweep import render_table, sweep
 
-    name = load_scenario(args.scenario).name
+    if not 1 <= args.seeds <= MAX_SWEEP_SEEDS:
+        raise ScenarioError(f"--seeds: the number of seeds (1..N) must be 1 to {MAX_SWEEP_SEEDS}, "
+                            f"got {args.seeds}")
+    if args.jobs is not None and not 1 <= args.jobs <= 256:
+        raise ScenarioError(f"--jobs: must be 1 to 256, got {args.jobs}")
+    if not args.latency or not args.drop:
+        raise ScenarioError("--latency and --drop each need at least one value")
+    name = load_scenario(args.scenario, [Override("scenario.seed", args.seeds, "--seeds")]).name
+    for latency in args.latency:  # every grid point's faults, validated as a scenario's
+        for drop in args.drop:
+            load_scenario(args.scenario, [Override("fault", {"latency": latency, "drop": drop},
+                                                   f"--latency {latency:g} --drop {drop:g}")])
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise ScenarioError(f"--out {args.out}: not a folder: give a folder for the sweep's files")
     out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
     outcomes, csv_path, pngs = sweep(args.scenario, args.latency, args.drop, args.seeds,
@@ -64,18 +88,68 @@ def _pair(text: str) -> tuple[float, float]:
     return a, b
 
 
-def cli_faults(args: argparse.Namespace) -> tuple[FaultRule, ...]:
-    """The command line's link faults as one rule (none if it names none)."""
+def cli_faults(args: argparse.Namespace) -> list[Override]:
+    """The command line's link faults as one added [[fault]] table (none if it names none)."""
     if not (args.drop or args.latency or args.jitter or args.burst or args.duplicate or args.reorder):
-        return ()
+        return []
     window = args.fault_window or (0.0, FOREVER)
     enter, leave = args.burst or (0.0, 1.0)
+    table = {"from_s": window[0], "until_s": window[1], "drop": args.drop, "latency": args.latency,
+             "jitter": args.jitter, "burst_enter": enter, "burst_exit": leave,
+             "duplicate": args.duplicate, "reorder": args.reorder}
+    return [Override("fault", table, "the link-fault options (--drop, --latency, --jitter, "
+                     "--burst, --duplicate, --reorder, --fault-window)")]
+
+
+def cli_overrides(args: argparse.Namespace) -> list[Override]:
+    """Every option of ``run`` that changes the scenario, as overrides of its fields."""
+    out = []
+    if args.seed is not None:
+        out.append(Override("scenario.seed", args.seed, "--seed"))
+    if args.duration is not None:
+        out.append(Override("scenario.duration_s", args.duration, "--duration"))
+    for name, value in args.set:
+        field = "scenario.dt" if name == "dt" else f"params.{name}"
+        out.append(Override(field, value, f"--set {name}"))
+    if args.compensate:
+        out.append(Override("params.compensate_latency", True, "--compensate"))
+    return out + cli_faults(args)
+
+
+def _check_out(path: Path, option: str = "--out") -> None:
+    """Refuse an output path that cannot take a recording, before anything runs."""
     try:
-        return (FaultRule(from_s=window[0], until_s=window[1], drop=args.drop, latency=args.latency,
-                          jitter=args.jitter, burst_enter=enter, burst_exit=leave,
-                          duplicate=args.duplicate, reorder=args.reorder),)
-    except ValueError as error:
-        raise ScenarioError(f"link faults: {error}") from None
+        if path.exists() and not path.is_file():
+            raise ScenarioError(f"{option} {path}: not a regular file: give a new file name, "
+                                "e.g. runs/mine.mcap")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists():
+            with open(path, "ab"):
+                pass
+        else:
+            with open(path, "xb"):
+                pass
+            path.unlink()
+    except OSError as error:
+        raise ScenarioError(f"{option} {path}: cannot write there ({error.strerror or error}): "
+                            "give a writable file path") from None
+
+
+def _check_run_options(args: argparse.Namespace) -> None:
+    if not (math.isfinite(args.speed) and 0 < args.speed <= 1000):
+        raise ScenarioError(f"--speed: must be a number in (0, 1000] (sim seconds per wall second), "
+                            f"got {args.speed}")
+    if args.live is not None and not 1 <= args.live <= 65535:
+        raise ScenarioError(f"--live: a TCP port is 1-65535, got {args.live}")
+    if args.netns is not None and not 0 <= args.netns <= 1:
+        raise ScenarioError(f"--netns: the packet loss is a probability in [0, 1], got {args.netns}")
+    for endpoint in args.connect:
+        match = ENDPOINT.match(endpoint)
+        if match is None or (match.group(3) and not 1 <= int(match.group(3)) <= 65535):
+            raise ScenarioError(f"--connect {endpoint!r}: not a Zenoh endpoint: give PROTOCOL/HOST:PORT, "
+                                "e.g. tcp/127.0.0.1:7447")
+    if args.out is not None:
+        _check_out(args.out)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -180,19 +254,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.no_record and args.mode != "inprocess":
         raise ScenarioError("--no-record works with --mode inprocess only: a distributed run is "
                             "measured from its recording (drop --no-record, or add --mode inprocess)")
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None or args.duration is not None:
-        scenario = replace(scenario, seed=args.seed if args.seed is not None else scenario.seed,
-                           duration_s=args.duration or scenario.duration_s)
-    scenario = replace(scenario, faults=scenario.faults + cli_faults(args))
-    overrides = dict(args.set)
-    if args.compensate:
-        overrides["compensate_latency"] = True
-    try:
-        params = scenario_params(scenario, args.paper_literal, overrides)
-    except KeyError as error:
-        known = ", ".join(Params().as_dict())
-        raise ScenarioError(f"--set: unknown parameter {error.args[0]!r} (known: {known})") from None
+    _check_run_options(args)
+    scenario = load_scenario(args.scenario, cli_overrides(args))  # one validation, overrides in
+    params = scenario_params(scenario, args.paper_literal)
     try:
         if args.mode == "inprocess":
             result = run_scenario(scenario, params, mode=args.mode, out=args.out,
@@ -213,13 +277,13 @@ def _run(args: argparse.Namespace) -> int:
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     summary = result.summary
     print(json.dumps(summary) if args.json else render_text(summary))
-    return 0
+    return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 
 
 def _report(args: argparse.Namespace) -> int:
     summary = report(args.recording)
     print(json.dumps(summary) if args.json else render_text(summary))
-    return 0
+    return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -271,10 +335,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
     except (ScenarioError, RecordingError) as error:
         print(f"formations: {error}", file=sys.stderr)
-        return 2
-    except (SupervisorError, NetnsError) as error:
-        print(f"formations: {error}", file=sys.stderr)
-        return 1
+        return EXIT_BAD_INPUT
+    except (SupervisorError, NetnsError, OSError) as error:
+        print(f"formations: the run failed: {error}", file=sys.stderr)
+        return EXIT_INCOMPLETE
     except BrokenPipeError:  # e.g. `formations run --json | head`
         sys.stderr.close()
         return 0

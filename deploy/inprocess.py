@@ -33,6 +33,8 @@ class RunOutput:
     wall_s: float
     messages: int
     links: dict[str, int]
+    applied: list[int]
+    """Each robot's last applied team command (seq)."""
 
 
 class LockstepError(RuntimeError):
@@ -82,4 +84,4 @@ def run_inprocess(
         world.close()
     counters = [SimpleNamespace(**vars(a.link), **vars(a.stats)) for a in agents]
     return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
-                     links=link_totals(counters))
+                     links=link_totals(counters), applied=[a.command_seq for a in agents])

@@ -11,11 +11,15 @@ from recording.metrics import PhaseSpec
 def run_config(
     scenario: Scenario, run: str, params: Params, metadata: dict[str, str] | None = None
 ) -> RunConfig:
+    """The run's configuration; its dt, speeds and parameters are one set, ``params``'s."""
+    if params.dt != scenario.dt:
+        raise ValueError(f"params.dt {params.dt} is not the scenario's dt {scenario.dt}: "
+                         "override dt through the scenario (deploy.scenario.Override)")
     first = scenario.phases[0]
     return RunConfig(
         faults=list(scenario.faults),
         scenario_text=scenario.text, metadata=metadata or {},
-        run=run, scenario=scenario.name, seed=scenario.seed, dt=scenario.dt,
+        run=run, scenario=scenario.name, seed=scenario.seed, dt=params.dt,
         robots=list(scenario.robots), relations=list(first.relations),
         formation=first.formation, target=first.target or scenario.target,
         sensors=scenario.sensors, world=scenario.world, v_max=params.v_max,
@@ -38,14 +42,20 @@ def phase_specs(scenario: Scenario) -> list[PhaseSpec]:
     return [
         PhaseSpec(start_tick=scenario.tick_of(p.at_s), formation=p.formation,
                   relations=p.relations, converge_within_s=p.converge_within_s,
-                  hold_s=p.hold_s, tolerance=p.tolerance)
-        for p in scenario.phases
+                  hold_s=p.hold_s, tolerance=p.tolerance, command=k)
+        for k, p in enumerate(scenario.phases)
     ]
 
 
 def scenario_params(scenario: Scenario, paper_literal: bool = False,
                     overrides: dict[str, float | bool] | None = None) -> Params:
-    """The parameter table for a scenario: defaults, the scenario's [params], then overrides."""
+    """The parameter table for a scenario: defaults, the scenario's [params], then overrides.
+
+    dt is the scenario's (``--set dt=...`` overrides it there, so that ticks, phases and the
+    dynamics share one value); values derived from dt (beta_1) follow it.
+    """
+    if overrides and "dt" in overrides:
+        raise ValueError("dt is the scenario's field: override it with deploy.scenario.Override")
     params = Params(dt=scenario.dt).with_overrides(scenario.params)
     if paper_literal:
         params = params.paper_literal()

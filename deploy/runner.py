@@ -24,7 +24,7 @@ from agents.params import Params
 from deploy.inprocess import run_inprocess
 from deploy.runconfig import phase_specs, run_config
 from deploy.scenario import Scenario
-from deploy.summary import summarize
+from deploy.summary import summarize, timeline
 from protocol.bus import InProcessBus
 from protocol.keys import Keys
 from recording.recorder import Recorder
@@ -119,9 +119,12 @@ def run_scenario(
     finally:
         if recorder is not None:
             recorder.close()
+    truth = output.truth
+    line = timeline([t.tick for t in truth.truths], truth.poses(), truth.contacts(),
+                    len(scenario.robots), scenario.dt, scenario.ticks)
     summary = summarize(
-        output.truth.poses(), output.truth.contacts(), phase_specs(scenario),
-        [r.radius for r in scenario.robots], scenario.dt,
+        line.poses, line.contacts, phase_specs(scenario),
+        [r.radius for r in scenario.robots], scenario.dt, gaps=line.gaps, applied=output.applied,
         scenario=scenario.name, mode=mode, seed=scenario.seed, paper_literal=paper_literal,
         wall_s=round(output.wall_s, 4), messages=output.messages, links=output.links)
     if out is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -11,30 +12,101 @@ from numpy.typing import NDArray
 
 from recording.metrics import PhaseSpec, count_collisions, measure_phases, min_separation
 
+GAP_UNRECORDED = "no truth recorded for these ticks (the world did not publish them or the recorder missed them)"
+GAP_ENDED_EARLY = "the run ended before its duration"
+GAP_CUT_OFF = "the recording is cut off: its writer stopped before finishing the file"
+
+
+@dataclass
+class Timeline:
+    """The truth stream laid out by tick: row k is tick k, NaN (poses) where none was recorded."""
+
+    poses: NDArray[np.float64]
+    contacts: list[list[tuple[int, str, int]]]
+    alive: NDArray[np.bool_] | None
+    gaps: list[dict[str, Any]]
+
+
+def timeline(
+    ticks: Sequence[int], poses: NDArray[np.float64], contacts: Sequence[Sequence[tuple[int, str, int]]],
+    robots: int, dt: float, expected_ticks: int | None, finished: bool = True,
+    alive: NDArray[np.bool_] | None = None,
+) -> Timeline:
+    """Rows by tick (a repeated tick keeps its first record) and the gaps: from, to, why.
+
+    A run is expected to have ticks 0..expected_ticks; a missing stretch inside is a gap of
+    unrecorded ticks, a missing end a run that ended early (or a cut-off file).
+    """
+    last = max(ticks, default=-1)
+    T = last + 1
+    out = np.full((T, robots, 3), np.nan)
+    out_contacts: list[list[tuple[int, str, int]]] = [[] for _ in range(T)]
+    out_alive = np.ones((T, robots), dtype=bool) if alive is not None else None
+    seen = np.zeros(T, dtype=bool)
+    for row, tick in enumerate(ticks):
+        if not 0 <= tick < T or seen[tick]:
+            continue
+        seen[tick] = True
+        out[tick] = poses[row]
+        out_contacts[tick] = list(contacts[row])
+        if out_alive is not None and alive is not None:
+            out_alive[tick] = alive[row]
+    gaps: list[dict[str, Any]] = []
+
+    def gap(first: int, end: int, why: str) -> None:
+        gaps.append({"from_tick": first, "to_tick": end - 1, "from_s": round(first * dt, 9),
+                     "to_s": round((end - 1) * dt, 9), "ticks": end - first, "why": why})
+
+    missing = np.flatnonzero(~seen)
+    if len(missing):
+        runs = np.split(missing, np.flatnonzero(np.diff(missing) > 1) + 1)
+        for run in runs:
+            gap(int(run[0]), int(run[-1]) + 1, GAP_UNRECORDED)
+    expected = expected_ticks if expected_ticks is not None else last
+    if last < expected:
+        gap(last + 1, expected + 1, GAP_ENDED_EARLY if finished else GAP_CUT_OFF)
+    elif not finished:
+        gaps.append({"from_tick": last, "to_tick": last, "from_s": round(last * dt, 9),
+                     "to_s": round(last * dt, 9), "ticks": 0, "why": GAP_CUT_OFF})
+    return Timeline(out, out_contacts, out_alive, gaps)
+
 
 def summarize(
     poses: NDArray[np.float64], contacts: Sequence[Sequence[tuple[int, str, int]]],
     phases: Sequence[PhaseSpec], radii: Sequence[float], dt: float,
-    alive: NDArray[np.bool_] | None = None, reattach: bool = True, **header: Any,
+    alive: NDArray[np.bool_] | None = None, reattach: bool = True,
+    gaps: Sequence[dict[str, Any]] = (), applied: Sequence[int | None] | None = None,
+    **header: Any,
 ) -> dict[str, Any]:
-    """The JSON summary: header fields, then collisions, separation and per-phase measures.
+    """The JSON summary: header fields, then completeness, collisions, separation and phases.
 
-    ``poses`` (T, N, 3) and ``contacts`` per tick come from the truth stream,
-    live or recorded, so a run and its report give the same figures. With ``alive``
-    (T, N), a phase is measured in parts at every loss (recording.metrics.phases_with_losses).
+    ``poses`` (T, N, 3) and ``contacts`` per tick come from the truth stream, live or
+    recorded (laid out by ``timeline``, with its ``gaps``), so a run and its report give
+    the same figures. ``complete`` is true only with no gap; ``converged`` only for a
+    complete run whose every judged phase converged on time. With ``alive`` (T, N), a phase
+    is measured in parts at every loss (recording.metrics.phases_with_losses); ``applied``
+    is each robot's last applied team command (recording.metrics.measure_phases).
     """
     r = np.asarray(radii, dtype=float)
     separation = min_separation(poses, r)
-    results = measure_phases(phases, poses, r, dt, alive, reattach)
+    results = measure_phases(phases, poses, r, dt, alive, reattach, applied)
+    complete = not gaps
     return {
         **header,
         "ticks": len(poses) - 1,
         "sim_s": round((len(poses) - 1) * dt, 9),
+        "complete": complete,
+        "gaps": list(gaps),
         "collisions": count_collisions(contacts),
         "min_separation_m": None if math.isinf(separation) else round(separation, 6),
-        "converged": all(p.converged and p.on_time for p in results if p.counts),
-        "phases": [p.as_dict() for p in results],
+        "converged": complete and all(p.converged and p.on_time for p in results if p.counts),
+        "phases": [_finite(p.as_dict()) for p in results],
     }
+
+
+def _finite(values: dict[str, Any]) -> dict[str, Any]:
+    """NaN (a phase with no recorded tick) as null, so that the JSON stays JSON."""
+    return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in values.items()}
 
 
 COUNTERS = ("dropped", "delayed", "duplicated", "reordered", "stale", "malformed", "leader_losses")
@@ -64,6 +136,10 @@ def render_text(summary: dict[str, Any]) -> str:
         settled = "never" if p["settling_s"] is None else f"{p['settling_s']:.1f} s"
         deadline = "-" if p["deadline_s"] is None else f"{p['deadline_s']:.0f} s"
         mark = "ok" if p["converged"] and p["on_time"] else "LATE" if p["converged"] else "FAIL"
+        if not p.get("command_applied", True):
+            mark += " (command not applied)"
+        elif p["settling_s"] is not None and not p.get("final_within_tolerance", True):
+            mark += " (left tolerance)"
         if not p.get("counts", True):
             mark += " (passing)"
         lines.append(
@@ -75,7 +151,12 @@ def render_text(summary: dict[str, Any]) -> str:
         lines.append("  links: " + ", ".join(f"{k} {v}" for k, v in links.items() if v))
     if "out" in summary:
         lines.append(f"  recording: {summary['out']}")
+    for gap in summary.get("gaps", []):
+        lines.append(f"  INCOMPLETE: ticks {gap['from_tick']}-{gap['to_tick']} "
+                     f"({gap['from_s']:.2f}-{gap['to_s']:.2f} s): {gap['why']}")
     if any(not p.get("counts", True) for p in summary["phases"]):
         lines.append("  (passing: a part of a phase that a later loss or return ended; not judged)")
+    if not summary.get("complete", True):
+        lines.append("complete: NO (the verdict cannot be yes)")
     lines.append("converged: " + ("yes, every phase on time" if summary["converged"] else "NO"))
     return "\n".join(lines)

@@ -128,6 +128,8 @@ class Diag(Message, frozen=True, kw_only=True, tag="diag"):
     leader_age: int = 0
     """Ticks since the leader state used this tick was sent."""
     leader_losses: int = 0
+    command: Tick = 0
+    """The seq of the last team command this agent applied (0: the run's initial formation)."""
     field_obstacles: list[Finite] = []
     field_formation: list[Finite] = []
     field_total: list[Finite] = []

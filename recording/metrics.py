@@ -3,8 +3,11 @@
 - phibar: each robot's heading low-passed with a 3 s time constant, the
   reference direction its followers are measured against.
 - e_i(t) = |p_i - p_i*| for each follower; E(t) = max_i e_i.
-- A phase has converged at t_c when every follower stays within
-  tolerance * D_i of its place for ``hold_s`` (D_i = d_i + R_i + R_leader).
+- A phase has settled at t_c when every follower stays within
+  tolerance * D_i of its place for ``hold_s`` (D_i = d_i + R_i + R_leader); it has
+  converged when it settled, every follower is within tolerance at the phase's last
+  recorded tick, and the team applied the phase's command.
+- A tick with no recorded truth (NaN poses) is never within tolerance: a gap breaks a hold.
 - Shape error: a configuration against another after the best rigid alignment.
 """
 
@@ -37,6 +40,8 @@ class PhaseSpec:
     """Robots lost (dead) during this part of a phase: not measured, their followers re-attached."""
     counts: bool = True
     """Whether the run's verdict depends on this part (a passing loss, later undone, does not)."""
+    command: int = 0
+    """The seq of the team command that starts this phase (0: the run's initial formation)."""
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,11 @@ class PhaseResult:
     """Mean team error E(t) over the phase's last 10 s (or all of it, if shorter)."""
     lost: tuple[int, ...] = ()
     counts: bool = True
+    final_within_tolerance: bool = True
+    """Every follower within tolerance * D_i of its place at the phase's last recorded tick."""
+    command_applied: bool = True
+    """Every robot alive at the end applied the phase's team command (False: refused or never
+    received, so the phase was never commanded: not converged, whatever the errors say)."""
 
     def as_dict(self) -> dict[str, object]:
         return {**self.__dict__, "lost": list(self.lost)}  # as the JSON summary has it
@@ -65,8 +75,24 @@ def reference_headings(phi: FloatArray, dt: float, tau_s: float = 3.0) -> FloatA
     out[0] = phi[0]
     for k in range(1, len(phi)):
         diff = np.remainder(phi[k] - out[k - 1] + np.pi, 2 * np.pi) - np.pi
-        out[k] = out[k - 1] + alpha * diff
+        # a tick with no truth (NaN) holds phibar; phibar starts at the first known heading
+        out[k] = np.where(np.isnan(out[k - 1]), phi[k],
+                          out[k - 1] + alpha * np.where(np.isnan(diff), 0.0, diff))
     return out
+
+
+def _team_error(errors: FloatArray) -> FloatArray:
+    """E(t) = max_i e_i per tick (T,), NaN on a tick with no recorded truth."""
+    known = ~np.isnan(errors)
+    rows = known.any(axis=1)
+    out = np.full(len(errors), np.nan)
+    out[rows] = np.max(np.where(known[rows], errors[rows], -np.inf), axis=1)
+    return out
+
+
+def _last_known(values: FloatArray) -> float:
+    known = values[~np.isnan(values)]
+    return float(known[-1]) if len(known) else math.nan
 
 
 def desired_positions(
@@ -107,14 +133,18 @@ def follower_errors(
 
 def measure_phase(
     spec: PhaseSpec, end_tick: int, poses: FloatArray, phibar: FloatArray, radii: FloatArray,
-    dt: float,
+    dt: float, applied: bool = True,
 ) -> PhaseResult:
-    """Settling time and errors of one phase, ticks [start_tick, end_tick)."""
+    """Settling time and errors of one phase, ticks [start_tick, end_tick); ``applied``: whether
+    the team applied the phase's command."""
     window = slice(spec.start_tick, end_tick)
     errors, scale = follower_errors(poses[window], phibar[window], spec.relations, radii)
     followers = ~np.isnan(scale)
-    team_error = np.nanmax(errors, axis=1) if followers.any() else np.zeros(len(errors))
-    within = np.all(errors[:, followers] <= spec.tolerance * scale[followers], axis=1)
+    recorded = ~np.isnan(poses[window, :, 0]).any(axis=1)
+    team_error = _team_error(errors) if followers.any() else np.where(recorded, 0.0, np.nan)
+    within = recorded & np.all(errors[:, followers] <= spec.tolerance * scale[followers], axis=1)
+    last = np.flatnonzero(recorded)
+    final_within = bool(len(last)) and bool(within[last[-1]])
     hold = int(round(spec.hold_s / dt))
     settle: int | None = None
     # the first k from which `within` holds for hold + 1 consecutive ticks
@@ -126,15 +156,18 @@ def measure_phase(
             break
     start_s = spec.start_tick * dt
     settling_s = None if settle is None else settle * dt
+    converged = settle is not None and final_within and applied
+    steady = team_error[-max(1, int(round(10.0 / dt))):]
     return PhaseResult(
         lost=spec.lost, counts=spec.counts,
-        formation=spec.formation, start_s=round(start_s, 9), converged=settle is not None,
+        formation=spec.formation, start_s=round(start_s, 9), converged=converged,
         settling_s=settling_s, deadline_s=spec.converge_within_s,
-        on_time=settle is not None and (spec.converge_within_s is None
-                                        or settling_s <= spec.converge_within_s),  # type: ignore[operator]
-        final_error_m=float(team_error[-1]),
-        max_error_after_settle_m=None if settle is None else float(team_error[settle:].max()),
-        steady_error_m=float(team_error[-max(1, int(round(10.0 / dt))):].mean()),
+        on_time=converged and (spec.converge_within_s is None
+                               or settling_s <= spec.converge_within_s),  # type: ignore[operator]
+        final_error_m=_last_known(team_error),
+        max_error_after_settle_m=None if settle is None else float(np.nanmax(team_error[settle:])),
+        steady_error_m=float(steady[~np.isnan(steady)].mean()) if (~np.isnan(steady)).any() else math.nan,
+        final_within_tolerance=final_within, command_applied=applied,
     )
 
 
@@ -149,7 +182,7 @@ def reference_errors(
         errors, _ = follower_errors(poses[spec.start_tick:end], phibar[spec.start_tick:end],
                                     spec.relations, radii)
         if not np.all(np.isnan(errors)):
-            out[spec.start_tick:end] = np.nanmax(errors, axis=1)
+            out[spec.start_tick:end] = _team_error(errors)
     return out
 
 
@@ -169,6 +202,8 @@ def phases_with_losses(
     out: list[PhaseSpec] = []
     T = alive.shape[0]
     for k, spec in enumerate(phases):
+        if spec.start_tick >= T:  # the trajectory ended before this phase
+            break
         end = min(phases[k + 1].start_tick if k + 1 < len(phases) else T, T)
         starts = [t for t in range(spec.start_tick + 1, end)
                   if not np.array_equal(alive[t], alive[t - 1])]
@@ -205,9 +240,11 @@ def _outlasts_deadline(part: PhaseSpec, end_tick: int, dt: float) -> bool:
 def measure_phases(
     phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float,
     alive: NDArray[np.bool_] | None = None, reattach: bool = True,
+    applied: Sequence[int | None] | None = None,
 ) -> list[PhaseResult]:
     """Measures of every phase that starts before the trajectory ends (split at losses when
-    ``alive`` is given)."""
+    ``alive`` is given). ``applied``: per robot, the seq of the last team command it applied
+    (None: unknown or dead); a phase whose command some robot did not apply is not converged."""
     phibar = reference_headings(poses[:, :, 2], dt)
     if alive is not None and not alive.all():
         phases = phases_with_losses(phases, alive, dt, reattach)
@@ -215,7 +252,8 @@ def measure_phases(
     results = []
     for k, spec in enumerate(phases):
         end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)
-        results.append(measure_phase(spec, end, poses, phibar, radii, dt))
+        done = applied is None or all(seq is None or seq >= spec.command for seq in applied)
+        results.append(measure_phase(spec, end, poses, phibar, radii, dt, done))
     return results
 
 
@@ -226,7 +264,9 @@ def min_separation(poses: FloatArray, radii: FloatArray) -> float:
         return math.inf
     i, j = np.triu_indices(N, 1)
     centre = np.hypot(poses[:, i, 0] - poses[:, j, 0], poses[:, i, 1] - poses[:, j, 1])
-    return float((centre - radii[i] - radii[j]).min())
+    gaps = centre - radii[i] - radii[j]
+    known = gaps[~np.isnan(gaps)]
+    return float(known.min()) if len(known) else math.inf
 
 
 def count_collisions(contacts_per_tick: Sequence[Sequence[tuple[int, str, int]]]) -> int:

@@ -37,6 +37,8 @@ class LinkCounters(msgspec.Struct):
     duplicated: int = 0
     reordered: int = 0
     leader_losses: int = 0
+    command: int | None = None
+    """The seq of the last team command the agent applied (None: not recorded)."""
 
 
 class RecordingError(ValueError):
@@ -77,15 +79,39 @@ class Recording:
         value = self.metadata.get("run", {}).get(name)
         return json.loads(value) if value is not None else None
 
+    @property
+    def robot_count(self) -> int:
+        """The team's size: the run configuration's, else the largest id seen plus one."""
+        try:
+            return len(self.config.robots)
+        except RecordingError:
+            return 1 + max((r.id for t in self.truths for r in t.robots), default=-1)
+
+    def ticks(self) -> list[int]:
+        """The tick of each truth record, in file order."""
+        return [t.tick for t in self.truths]
+
     def poses(self) -> np.ndarray:
-        """(T, N, 3) x, y, phi of every robot, in id order."""
-        return np.array([[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)]
-                         for t in self.truths], dtype=float)
+        """(T, N, 3) x, y, phi of every robot, in id order, a row per truth record (NaN for a
+        robot that a record leaves out)."""
+        n = self.robot_count
+        out = np.full((len(self.truths), n, 3), np.nan)
+        for k, t in enumerate(self.truths):
+            for r in t.robots:
+                if 0 <= r.id < n:
+                    out[k, r.id] = (r.x, r.y, r.phi)
+        return out
 
     def alive(self) -> np.ndarray:
-        """(T, N) whether each robot's agent was alive (as the world saw it), in id order."""
-        return np.array([[r.alive for r in sorted(t.robots, key=lambda r: r.id)]
-                         for t in self.truths], dtype=bool)
+        """(T, N) whether each robot's agent was alive (as the world saw it), in id order
+        (False for a robot that a record leaves out)."""
+        n = self.robot_count
+        out = np.zeros((len(self.truths), n), dtype=bool)
+        for k, t in enumerate(self.truths):
+            for r in t.robots:
+                if 0 <= r.id < n:
+                    out[k, r.id] = r.alive
+        return out
 
     def contacts(self) -> list[list[tuple[int, str, int]]]:
         return [[(c.a, c.other, c.index) for c in t.contacts] for t in self.truths]
@@ -113,6 +139,8 @@ def iter_messages(path: str | Path) -> Iterator[RecordedMessage | Metadata]:
                                               record.publish_time, record.data)
             except (McapError, EOFError, struct.error, KeyError, ValueError):
                 return  # cut off mid-record: everything before it was yielded
+            except Exception:  # noqa: BLE001 - a damaged chunk (zstd, lz4): keep what came before
+                return
     except OSError as error:
         raise RecordingError(f"cannot read {path}: {error}") from None
 
@@ -122,9 +150,13 @@ def read_recording(path: str | Path) -> Recording:
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"no recording at {path}")
-    with open(path, "rb") as stream:
-        if stream.read(8) != b"\x89MCAP0\r\n":
-            raise RecordingError(f"{path} is not an MCAP file")
+    try:
+        with open(path, "rb") as stream:
+            if stream.read(8) != b"\x89MCAP0\r\n":
+                raise RecordingError(f"{path} is not an MCAP file: give a recording made by "
+                                     "`formations run`")
+    except OSError as error:
+        raise RecordingError(f"cannot read {path}: {error.strerror or error}") from None
     result = Recording(path)
     first, last = 0, 0
     truth_decoder = msgspec.json.Decoder(TruthRecord)
@@ -136,17 +168,23 @@ def read_recording(path: str | Path) -> Recording:
             continue
         first = first or item.publish_time
         last = item.publish_time
-        if item.topic == "/world/truth":
-            result.truths.append(truth_decoder.decode(item.data))
-        elif item.topic == "/team/architecture":
-            result.architectures.append(architecture_decoder.decode(item.data))
-        elif item.topic.endswith("/diag"):
-            counters = counters_decoder.decode(item.data)
-            result.last_diag[counters.robot] = counters
+        try:
+            if item.topic == "/world/truth":
+                result.truths.append(truth_decoder.decode(item.data))
+            elif item.topic == "/team/architecture":
+                result.architectures.append(architecture_decoder.decode(item.data))
+            elif item.topic.endswith("/diag"):
+                counters = counters_decoder.decode(item.data)
+                result.last_diag[counters.robot] = counters
+        except msgspec.DecodeError as error:
+            raise RecordingError(
+                f"{path}: its {item.topic} messages are not this project's ({error}): "
+                "give a recording made by `formations run`") from None
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"
     result.publish_span_ns = (first, last)
     if not result.truths:
-        raise RecordingError(f"{path} holds no /world/truth messages")
+        raise RecordingError(f"{path} holds no /world/truth messages: give a recording made by "
+                             "`formations run` (a file cut off before its first tick has none)")
     return result

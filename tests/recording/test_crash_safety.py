@@ -161,12 +161,16 @@ def summary_of(path: Path) -> Summary | None:
 def formations_report(path: Path) -> dict[str, Any]:
     done = subprocess.run([*_formations(), "report", str(path), "--json"], cwd=ROOT,
                           capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
-    assert done.returncode == 0, f"formations report exited {done.returncode}: {done.stderr}"
+    assert done.returncode in (0, 3), f"formations report exited {done.returncode}: {done.stderr}"
     result: dict[str, Any] = json.loads(done.stdout)
+    # 0 for a complete run, 3 (EXIT_INCOMPLETE) for one with gaps: the status is the summary's
+    assert done.returncode == (0 if result["complete"] else 3), (done.returncode, result["gaps"])
     return result
 
 
-def assert_complete(path: Path) -> dict[str, Any]:
+def assert_complete(path: Path, run_complete: bool = True) -> dict[str, Any]:
+    """The file is finished and every recorded tick is in it; ``run_complete``: the run also
+    reached its duration (a signal ends it early: the summary says so, with the gap)."""
     summary = summary_of(path)
     assert summary is not None, f"{path} has no summary: the file was not finished"
     assert summary.statistics is not None
@@ -177,7 +181,12 @@ def assert_complete(path: Path) -> dict[str, Any]:
     assert summary.statistics.channel_message_counts[truth_channel] == len(recording.truths)
     assert [t.tick for t in recording.truths] == list(range(len(recording.truths)))
     measures = formations_report(path)
-    assert measures["complete"] is True
+    assert measures["recording_finished"] is True
+    assert measures["complete"] is run_complete
+    if not run_complete:
+        assert [g["why"] for g in measures["gaps"]] == ["the run ended before its duration"]
+        assert measures["gaps"][0]["from_tick"] == len(recording.truths)
+        assert measures["converged"] is False
     assert measures["ticks"] == len(recording.truths) - 1
     return measures
 
@@ -218,7 +227,7 @@ def test_a_signal_finishes_the_file(tmp_path: Path, signum: int, exit_code: int)
     finally:
         run.stop()
     assert code == exit_code, f"exit code {code}; stderr tail: {run.stderr[-800:]!r}"
-    measures = assert_complete(path)
+    measures = assert_complete(path, run_complete=False)
     assert measures["ticks"] >= round(last_t / DT)
     assert measures["ticks"] < round(LONG_S / DT)
 
@@ -235,7 +244,7 @@ def test_a_normal_end_is_complete_and_indexed(tmp_path: Path) -> None:
     live = json.loads(run.stdout)
     assert measures["ticks"] == live["ticks"] == 500
     assert [p["formation"] for p in measures["phases"]] == ["line", "diamond"]
-    volatile = ("wall_s", "out", "recording", "complete", "messages")
+    volatile = ("wall_s", "out", "recording", "recording_finished", "messages")
     assert ({k: v for k, v in measures.items() if k not in volatile}
             == {k: v for k, v in live.items() if k not in volatile})
 
@@ -262,6 +271,7 @@ def test_a_file_cut_anywhere_reads_back_as_a_contiguous_prefix(tmp_path: Path) -
         assert not recording.complete, f"cut at {offset} of {len(data)}: claims to be complete"
         measures = report(cut)
         assert measures["ticks"] == len(ticks) - 1 and measures["complete"] is False
+        assert measures["gaps"] and measures["converged"] is False
         previous = len(ticks)
     assert previous == scenario.ticks + 1, "a cut in the summary section still has every tick"
     assert report(whole)["complete"] is True

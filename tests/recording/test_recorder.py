@@ -38,7 +38,7 @@ from recording.recorder import Recorder
 SCENARIO = "fig9-diamond-column"
 DURATION_S = 40.0
 ROBOTS = (0, 1, 2, 3)
-VOLATILE = ("wall_s", "out", "recording", "complete", "messages")
+VOLATILE = ("wall_s", "out", "recording", "recording_finished", "messages")
 FOXGLOVE = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/events": "foxglove.Log"}
 REQUIRED_JSON_TOPICS = ("/world/truth", "/team/architecture", "/robot/1/sense", "/robot/1/state",
                         "/robot/1/cmd", "/robot/1/diag", "/world/tick", "/team/command")
