@@ -84,15 +84,19 @@ class FormationDrive:
     direction: float
     speed: float
     attractors: tuple[tuple[float, float], ...] = ()
+    holds_heading: bool = False
+    """The team leader at its target: no heading noise, so that its heading (and with it the
+    formation's desired places) stays put while it stands still; force-lets still turn it."""
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
-    """Team leader: target attractor and min(v_cruise, d_tar/T_2c,tar); stops on arrival."""
+    """Team leader: target attractor and min(v_cruise, d_tar/T_2c,tar); on arrival it stops
+    and holds its heading (docs/measures.md)."""
     if obs.target is None:
-        return FormationDrive(0.0, obs.phi, 0.0)
+        return FormationDrive(0.0, obs.phi, 0.0, holds_heading=True)
     d_tar = math.hypot(obs.target[0] - obs.x, obs.target[1] - obs.y)
     if d_tar < p.arrive_radius:
-        return FormationDrive(0.0, obs.phi, 0.0)
+        return FormationDrive(0.0, obs.phi, 0.0, holds_heading=True)
     psi_tar = dyn.bearing(obs.x, obs.y, *obs.target)
     return FormationDrive(
         dyn.target_rate(obs.phi, psi_tar, p.lambda_tar),
@@ -189,7 +193,7 @@ def decide(
         d_min = min(d_min, d_s)
 
     phi_dot = f_obstacles + drive.rate
-    noise = dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
+    noise = 0.0 if drive.holds_heading else dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
     omega = dyn.clamp(phi_dot + noise, -p.omega_max, p.omega_max)
 
     v_d = drive.speed

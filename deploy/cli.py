@@ -91,6 +91,9 @@ def _pair(text: str) -> tuple[float, float]:
 def cli_faults(args: argparse.Namespace) -> list[Override]:
     """The command line's link faults as one added [[fault]] table (none if it names none)."""
     if not (args.drop or args.latency or args.jitter or args.burst or args.duplicate or args.reorder):
+        if args.fault_window:
+            raise ScenarioError("--fault-window: no link fault to apply in it: add --drop, --latency, "
+                                "--jitter, --burst, --duplicate or --reorder")
         return []
     window = args.fault_window or (0.0, FOREVER)
     enter, leave = args.burst or (0.0, 1.0)

@@ -42,7 +42,8 @@ def phase_specs(scenario: Scenario) -> list[PhaseSpec]:
     return [
         PhaseSpec(start_tick=scenario.tick_of(p.at_s), formation=p.formation,
                   relations=p.relations, converge_within_s=p.converge_within_s,
-                  hold_s=p.hold_s, tolerance=p.tolerance, command=k)
+                  hold_s=p.hold_s, tolerance=p.tolerance, command=k,
+                  counts=p.judged)
         for k, p in enumerate(scenario.phases)
     ]
 

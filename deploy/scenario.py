@@ -70,6 +70,9 @@ class Phase:
     converge_within_s: float | None
     hold_s: float = 5.0
     tolerance: float = 0.1
+    judged: bool = True
+    """False: measured and shown, but the run's verdict does not depend on it (e.g. a passage
+    through corridors narrower than the formation, where it must break)."""
 
 
 @dataclass(frozen=True)
@@ -469,7 +472,7 @@ def _phases(
         tgt = _inside(w, f"{where}.target", table.target, world, 0.0) if table.target else None
         phases.append(Phase(at_s=at_s, formation=chosen[0], relations=chosen[1], target=tgt,
                             converge_within_s=table.converge_within_s, hold_s=table.hold_s,
-                            tolerance=table.tolerance))
+                            tolerance=table.tolerance, judged=table.judged))
     return tuple(phases)
 
 

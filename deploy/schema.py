@@ -107,6 +107,7 @@ class PhaseTable(Table, frozen=True, kw_only=True, forbid_unknown_fields=True):
     converge_within_s: Annotated[float, Meta(gt=0.0, le=MAX_DURATION_S)] | None = None
     hold_s: Seconds = 5.0
     tolerance: Annotated[float, Meta(gt=0.0, le=10.0)] = 0.1
+    judged: bool = True
 
 
 class FaultTable(Table, frozen=True, kw_only=True, forbid_unknown_fields=True):

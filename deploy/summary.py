@@ -155,7 +155,8 @@ def render_text(summary: dict[str, Any]) -> str:
         lines.append(f"  INCOMPLETE: ticks {gap['from_tick']}-{gap['to_tick']} "
                      f"({gap['from_s']:.2f}-{gap['to_s']:.2f} s): {gap['why']}")
     if any(not p.get("counts", True) for p in summary["phases"]):
-        lines.append("  (passing: a part of a phase that a later loss or return ended; not judged)")
+        lines.append("  (passing: not judged: a phase the scenario marks `judged = false`, or a part of "
+                     "a phase that a later loss or return ended)")
     if not summary.get("complete", True):
         lines.append("complete: NO (the verdict cannot be yes)")
     lines.append("converged: " + ("yes, every phase on time" if summary["converged"] else "NO"))

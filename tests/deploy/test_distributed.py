@@ -83,7 +83,7 @@ def test_realtime_converges(name: str, tmp_path: Path) -> None:
     result = run_distributed(scenario, scenario_params(scenario), mode="realtime",
                              out=tmp_path / "rt.mcap", extra_args={"world": ["--speed", "4"]})
     assert result.summary["collisions"] == 0
-    for phase in result.summary["phases"]:
+    for phase in [p for p in result.summary["phases"] if p["counts"]]:  # (fig6's corridors: not judged)
         assert phase["converged"], phase
         assert phase["settling_s"] <= 1.2 * phase["deadline_s"], phase
 

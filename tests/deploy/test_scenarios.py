@@ -21,7 +21,12 @@ def test_paper_scenario_converges_on_time_without_contact(name: str) -> None:
     run = run_case(name)
     assert run.summary["collisions"] == 0
     assert run.summary["min_separation_m"] > 0.0
+    assert run.summary["complete"] and run.summary["converged"], run.summary
     for k, phase in enumerate(run.summary["phases"]):
+        if not phase["counts"]:  # a phase the scenario marks `judged = false` (fig6's corridors)
+            assert run.scenario.phases[k].judged is False
+            continue
+        assert phase["final_within_tolerance"] and phase["command_applied"], phase
         assert phase["converged"], f"{name} phase {k} ({phase['formation']}) never converged: {phase}"
         assert phase["on_time"], (
             f"{name} phase {k} ({phase['formation']}) settled after {phase['settling_s']} s, "
