@@ -284,7 +284,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    summary = report(args.recording)
+    try:
+        summary = report(args.recording)
+    except (ValueError, IndexError, KeyError, TypeError) as error:
+        if isinstance(error, RecordingError):
+            raise
+        raise RecordingError(f"{args.recording}: cannot measure this recording ({error!r}); "
+                             "give a recording made by `formations run`") from None
     print(json.dumps(summary) if args.json else render_text(summary))
     return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 
@@ -293,7 +299,14 @@ def _render(args: argparse.Namespace) -> int:
     from recording.render import render
 
     out = args.out or args.recording.with_suffix("")
-    for path in render(args.recording, out):
+    try:
+        written = render(args.recording, out)
+    except (ValueError, IndexError, KeyError, TypeError) as error:
+        if isinstance(error, RecordingError):
+            raise
+        raise RecordingError(f"{args.recording}: cannot draw this recording ({error!r}); "
+                             "give a recording made by `formations run`") from None
+    for path in written:
         print(path)
     return 0
 

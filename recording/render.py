@@ -105,6 +105,9 @@ def _windows(poses: np.ndarray, ticks: Sequence[int], dt: float) -> list[tuple[f
     boxes = []
     for k in ticks:
         recent = poses[max(0, k - round(RECENT_S / dt)):k + 1, :, :2].reshape(-1, 2)
+        recent = recent[~np.isnan(recent).any(axis=1)]  # a robot a record leaves out
+        if not len(recent):
+            recent = np.zeros((1, 2))
         boxes.append((*recent.min(axis=0), *recent.max(axis=0)))
     width = max(b[2] - b[0] for b in boxes) + 2 * MARGIN_M
     height = max(b[3] - b[1] for b in boxes) + 2 * MARGIN_M
