@@ -158,7 +158,7 @@ def test_another_tools_files_get_a_message(command: str, fig9: Path, tmp_path: P
     for expected, path in files.items():
         assert main([command, str(path), *(["--out", str(tmp_path / "p")] if command == "render" else [])]) == 2
         err = capsys.readouterr().err
-        assert err.startswith(f"formations: ") and expected in err and "Traceback" not in err, (expected, err)
+        assert err.startswith("formations: ") and expected in err and "Traceback" not in err, (expected, err)
 
 
 def _run_fig9_55s(monkeypatch: pytest.MonkeyPatch | None) -> dict[str, object]:
