@@ -318,7 +318,8 @@ def _params(w: _Where, table: dict[str, float | bool], dt: float) -> dict[str, f
         Params(**{"dt": dt, **out})  # type: ignore[arg-type]
     except ValueError as error:
         named = re.search(r"parameter (\w+)", str(error))
-        raise w.error(f"params.{named.group(1)}" if named else "params", str(error)) from None
+        raise w.error(f"params.{named.group(1)}" if named else "params", str(error),
+                      "give a finite number in the parameter's range (`formations params`)") from None
     return out
 
 
