@@ -224,9 +224,9 @@ def phases_with_losses(
                                  converge_within_s=spec.converge_within_s if first == spec.start_tick
                                  else None, lost=tuple(sorted(gone))))
         ends = [*(p.start_tick for p in parts[1:]), end]
-        out += [replace(p, counts=spec.counts and (n == 0 and (len(parts) == 1 or _outlasts_deadline(p, ends[n], dt)))
-                        or (n == len(parts) - 1 and not p.lost))
-                for n, p in enumerate(parts)]
+        judged = [(n == 0 and (len(parts) == 1 or _outlasts_deadline(p, ends[n], dt)))
+                  or (n == len(parts) - 1 and not p.lost) for n, p in enumerate(parts)]
+        out += [replace(p, counts=spec.counts and judge) for p, judge in zip(parts, judged, strict=True)]
     if out:
         # the team must end the run in formation (unless that phase is not judged at all)
         out[-1] = replace(out[-1], counts=phases[-1].counts if phases else True)

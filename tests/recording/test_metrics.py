@@ -136,3 +136,15 @@ def test_separation_and_contact_episodes() -> None:
     poses[:, 1, 0] = [1.0, 0.25, 0.5]
     assert min_separation(poses, np.full(2, R)) == pytest.approx(0.05)
     assert count_collisions([[], [(0, "robot", 1)], [(0, "robot", 1)], [], [(0, "robot", 1)]]) == 2
+
+
+def test_a_phase_not_judged_stays_not_judged_when_losses_split_it() -> None:
+    T = 100
+    alive = np.ones((T, 3), dtype=bool)
+    alive[:10, 2] = False  # robot 2 appears late (a realtime start)
+    team = (Relation(robot=0), Relation(robot=1, leader=0, kind="column", d=0.5),
+            Relation(robot=2, leader=1, kind="column", d=0.5))
+    phases = [PhaseSpec(0, "column", team), PhaseSpec(50, "column", team, command=1, counts=False),
+              PhaseSpec(80, "column", team, command=2)]
+    parts = phases_with_losses(phases, alive, DT)
+    assert [(p.start_tick, p.counts) for p in parts] == [(0, False), (10, True), (50, False), (80, True)]
