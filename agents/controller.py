@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from agents import dynamics as dyn
 from agents.params import Params
-from agents.sensing import predicted_disc_readings
+from agents.sensing import SensorModel, predicted_disc_readings
 from protocol.messages import Relation
 
 FloatArray = NDArray[np.float64]
@@ -44,16 +44,6 @@ class Observation:
     ir_m: FloatArray
     target: tuple[float, float] | None
     leader: LeaderState | None
-
-
-@dataclass(frozen=True)
-class SensorModel:
-    """The IR ring as the agent knows it."""
-
-    zeta: FloatArray
-    sector_width: float
-    range_m: float
-    offsets: FloatArray
 
 
 @dataclass(frozen=True)

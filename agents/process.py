@@ -57,8 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             try:
                 if decode(payload, Control).action == "end":
                     done.set()
-            except CodecError:
-                node.stats.malformed += 1
+            except CodecError as error:
+                node.malformed.note(key, error)
 
         def on_liveliness(key: str, alive: bool) -> None:
             with contextlib.suppress(ValueError):

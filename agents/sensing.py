@@ -7,6 +7,7 @@ predicted hit on the leader's body is the leader, not an obstacle.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,6 +15,22 @@ from numpy.typing import NDArray
 from protocol.messages import SensorSpec
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """The IR ring as the agent knows it."""
+
+    zeta: FloatArray
+    sector_width: float
+    range_m: float
+    offsets: FloatArray
+
+
+def sensor_model(spec: SensorSpec) -> SensorModel:
+    """The agent's model of the ring of ``spec``."""
+    return SensorModel(np.asarray(spec.zeta, dtype=float), spec.sector_width, spec.range_m,
+                       ray_offsets(spec))
 
 
 def ray_offsets(spec: SensorSpec) -> FloatArray:

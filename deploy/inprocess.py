@@ -80,6 +80,6 @@ def run_inprocess(
         for agent in agents:
             agent.close()
         world.close()
-    counters = [SimpleNamespace(**vars(a.link), **vars(a.stats)) for a in agents]
+    counters = [SimpleNamespace(**a.counters()) for a in agents]
     return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
                      links=link_totals(counters))

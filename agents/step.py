@@ -1,0 +1,302 @@
+"""One robot's agent as pure functions of (state, inputs, params, rng), Gymnasium's functional shape.
+
+``agent_step`` decides one tick: it looks at the leader's link, applies the
+leader-loss policy and calls the controller's ``decide``.  The ``receive_*``
+functions fold a team command or a liveliness change into the state.  The
+state is a frozen record; the only mutable parts are the leader links it
+owns (their delivery buffers), so a state is used by one node and an old one
+is dropped once a new one is returned.  The node (agents/node.py) only
+decodes, calls these and publishes.
+
+Leader loss: a leader whose liveliness token is gone, or from whom nothing
+fresh has been delivered for ``leader_timeout_s``, is lost.  Policy
+``reattach_on_leader_loss`` (default): follow the lost leader's own leader
+with the same relation; if the team leader is lost, its lowest-numbered
+surviving follower leads the team to the target and the others follow that
+one.  Otherwise (policy off) stop safely (v = 0, heading held).  When the lost
+leader is heard again the follower returns to its assigned relation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from agents.controller import Decision, LeaderState, Observation, decide
+from agents.formations import relation_after_losses
+from agents.params import Params
+from agents.sensing import SensorModel, sensor_model
+from protocol.faults import FaultRule, LinkStats, schedule_for
+from protocol.link import LeaderLink, fresh, silence
+from protocol.messages import Cmd, Relation, RunConfig, Sense, State, TeamCommand
+
+
+@dataclass(frozen=True)
+class AgentParams:
+    """What one robot's agent knows of the run, fixed for the run."""
+
+    robot: int
+    radii: Mapping[int, float]
+    sensors: SensorModel
+    params: Params
+    dt: float
+    seed: int
+    faults: tuple[FaultRule, ...]
+    lockstep: bool = True
+
+    @property
+    def radius(self) -> float:
+        return self.radii[self.robot]
+
+    @property
+    def timeout_ticks(self) -> int:
+        """leader_timeout_s in ticks (at least one)."""
+        return max(1, round(self.params.leader_timeout_s / self.dt))
+
+
+def agent_params(config: RunConfig, robot: int, params: Params, lockstep: bool = True) -> AgentParams:
+    """Robot ``robot``'s AgentParams for run ``config``; ValueError if it is not in the team."""
+    radii = {r.id: r.radius for r in config.robots}
+    if robot not in radii:
+        raise ValueError(f"robot {robot} is not in run {config.run}'s team {sorted(radii)}")
+    return AgentParams(robot, radii, sensor_model(config.sensors), params, config.dt, config.seed,
+                       tuple(config.faults), lockstep)
+
+
+@dataclass(frozen=True)
+class AgentState:
+    """What one agent carries from tick to tick.
+
+    ``team`` is every robot's relation as commanded so far; ``gone`` the robots
+    whose liveliness token vanished, ``silent`` the leaders unheard for the
+    timeout; ``heard`` the tick each watched leader was last heard at;
+    ``improvised`` leaders taken on by the loss policy and not yet heard (not
+    waited for: their state of this tick may have gone out before the link
+    was opened); ``links`` the leaders this robot listens to.
+    """
+
+    team: Mapping[int, Relation]
+    v: float = 0.0
+    links: Mapping[int, LeaderLink[State]] = field(default_factory=dict)
+    link_stats: LinkStats = field(default_factory=LinkStats)
+    gone: frozenset[int] = frozenset()
+    silent: frozenset[int] = frozenset()
+    heard: Mapping[int, int] = field(default_factory=dict)
+    improvised: frozenset[int] = frozenset()
+    pending: tuple[TeamCommand, ...] = ()
+    seen_commands: frozenset[int] = frozenset()
+    announced: Relation | None = None
+    """The relation followed on the last tick (None before the first)."""
+    assigned_then: Relation | None = None
+    """The relation assigned on the last tick."""
+    leader_losses: int = 0
+
+
+@dataclass(frozen=True)
+class StepInputs:
+    """One tick's inputs: the robot's sense, and the receiver's clock (ms, realtime links)."""
+
+    sense: Sense
+    now_ms: float = 0.0
+
+
+@dataclass(frozen=True)
+class StepDiag:
+    """What one step decided and why, for diagnostics and /events."""
+
+    decision: Decision
+    relation: Relation
+    v: float
+    """The path velocity the tick started with (the decision's v_next is the next one)."""
+    leader_age: int
+    event: str | None = None
+    """An /events line when the loss policy changed whom this robot follows."""
+
+
+def initial_state(config: RunConfig, p: AgentParams) -> AgentState:
+    """Before tick 0: the run's relations, at rest, listening to the assigned leader."""
+    state = AgentState(team={r.robot: r for r in config.relations})
+    return follow(state, relation(state, p).leader, p)
+
+
+def relation(state: AgentState, p: AgentParams) -> Relation:
+    """This robot's assigned relation."""
+    return state.team[p.robot]
+
+
+def effective_relation(state: AgentState, p: AgentParams) -> Relation:
+    """The assigned relation, or what the leader-loss policy makes of it."""
+    return relation_after_losses(relation(state, p), state.team, set(state.gone | state.silent),
+                                 p.params.reattach_on_leader_loss)
+
+
+# --- the links -------------------------------------------------------------------
+
+
+def follow(state: AgentState, leader: int | None, p: AgentParams) -> AgentState:
+    """Listen to ``leader``'s state (a no-op if already listening, or None)."""
+    if leader is None or leader in state.links:
+        return state
+    schedule = schedule_for(p.faults, p.seed, leader, p.robot, p.dt, integer_delays=p.lockstep)
+    link: LeaderLink[State] = LeaderLink(schedule, state.link_stats, p.lockstep)
+    return replace(state, links={**state.links, leader: link})
+
+
+def improvise(state: AgentState, leader: int | None, p: AgentParams) -> AgentState:
+    """Listen to ``leader``, taken on by the loss policy: not waited for until first heard."""
+    if leader is None or leader in state.links:
+        return state
+    return follow(replace(state, improvised=state.improvised | {leader}), leader, p)
+
+
+def wanted_leaders(state: AgentState, p: AgentParams) -> set[int | None]:
+    """The assigned leader, the one followed under the loss policy, and commanded ones to come."""
+    wanted = {relation(state, p).leader, effective_relation(state, p).leader}
+    return wanted | {r.leader for c in state.pending for r in c.relations or [] if r.robot == p.robot}
+
+
+# --- folding messages into the state ---------------------------------------------
+
+
+def receive_command(state: AgentState, command: TeamCommand, p: AgentParams) -> AgentState:
+    """A team command, kept until its tick; a new leader it names is listened to at once."""
+    if command.seq in state.seen_commands:
+        return state
+    state = replace(state, pending=(*state.pending, command),
+                    seen_commands=state.seen_commands | {command.seq})
+    for r in command.relations or []:
+        if r.robot == p.robot:
+            state = follow(state, r.leader, p)
+    return state
+
+
+def apply_commands(state: AgentState, tick: int, p: AgentParams) -> AgentState:
+    """The commands due by ``tick`` take effect, in order; links no longer needed are closed."""
+    due = [c for c in state.pending if c.tick <= tick]
+    if not due:
+        return state
+    team = dict(state.team)
+    for command in sorted(due, key=lambda c: c.seq):
+        for r in command.relations or []:
+            team[r.robot] = r
+    state = replace(state, team=team, pending=tuple(c for c in state.pending if c.tick > tick))
+    state = follow(state, effective_relation(state, p).leader, p)
+    wanted = wanted_leaders(state, p)
+    return replace(state, links={j: link for j, link in state.links.items() if j in wanted})
+
+
+def receive_liveliness(state: AgentState, robot: int, alive: bool, p: AgentParams) -> tuple[AgentState, bool]:
+    """A peer's liveliness token appeared or vanished: (state, whether it was this robot's leader)."""
+    lost_leader = False
+    if alive:
+        state = replace(state, gone=state.gone - {robot})
+    elif robot != p.robot and robot not in state.gone:
+        lost_leader = robot == relation(state, p).leader
+        state = replace(state, gone=state.gone | {robot},
+                        leader_losses=state.leader_losses + int(lost_leader))
+    return improvise(state, effective_relation(state, p).leader, p), lost_leader
+
+
+# --- the step --------------------------------------------------------------------
+
+
+def _leader_view(state: AgentState, leader: int, inputs: StepInputs) -> tuple[AgentState, bool, State | None]:
+    """(state, ready to step, the freshest state of ``leader`` delivered by this tick)."""
+    ready, message = state.links[leader].view(inputs.sense.tick, inputs.now_ms)
+    if not ready and leader in state.improvised:
+        return state, True, None
+    if ready and message is not None and leader in state.improvised:
+        state = replace(state, improvised=state.improvised - {leader})
+    return state, ready, message
+
+
+def _watch_silence(state: AgentState, leader: int, message: State | None, tick: int,
+                   p: AgentParams) -> AgentState:
+    """Update how long ``leader`` has been unheard; count the moment it becomes silent."""
+    heard, silent = silence(state.heard.get(leader), None if message is None else message.tick,
+                            tick, p.timeout_ticks, leader in state.silent)
+    newly = silent and leader not in state.silent
+    return replace(
+        state, heard={**state.heard, leader: heard},
+        silent=state.silent | {leader} if silent else state.silent - {leader},
+        improvised=state.improvised if message is None else state.improvised - {leader},
+        leader_losses=state.leader_losses + int(newly))
+
+
+def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
+    """What is known of the leader; with compensation, extrapolated over the message's age."""
+    x, y = message.x, message.y
+    if p.params.compensate_latency and age_ticks > 0:
+        horizon = age_ticks * p.dt
+        x += message.v * math.cos(message.phi) * horizon
+        y += message.v * math.sin(message.phi) * horizon
+    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot])
+
+
+def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tuple[AgentState, str | None]:
+    """An /events line whenever the leader-loss policy changes whom this robot follows."""
+    before, assigned_before, assigned = state.announced, state.assigned_then, relation(state, p)
+    state = replace(state, announced=effective, assigned_then=assigned)
+    diverted = effective != assigned
+    was_diverted = before is not None and before != assigned_before
+    if before is None or (not diverted and not was_diverted):
+        return state, None
+    if (before.leader, before.kind) == (effective.leader, effective.kind):
+        return state, None
+    robot = p.robot
+    if not diverted:
+        return state, f"robot {robot}: back to its leader {effective.leader}"
+    if effective.leader is None:
+        return state, f"robot {robot}: its leader is lost and the team leader too; it leads the team"
+    if effective.kind is None:
+        return state, f"robot {robot}: leader {assigned.leader} lost; stopped (policy: stop)"
+    return state, (f"robot {robot}: leader {assigned.leader} lost; now follows robot "
+                   f"{effective.leader} ({effective.kind})")
+
+
+def agent_step(
+    state: AgentState, inputs: StepInputs, p: AgentParams, rng: np.random.Generator,
+) -> tuple[AgentState, Cmd | None, StepDiag | None]:
+    """One tick of the agent: (state, the command, why), or (state, None, None) to wait.
+
+    Lockstep waits while the link has not brought what the fault model delivers
+    by this tick, unless that leader is dead (liveliness); realtime never waits.
+    The two standard normal draws of eqs. 14-15's noise come from ``rng``.
+    """
+    sense, tick = inputs.sense, inputs.sense.tick
+    assigned = relation(state, p).leader
+    if assigned is not None:
+        # the assigned leader is watched even while the loss policy is in force
+        state = follow(state, assigned, p)
+        state, ready, message = _leader_view(state, assigned, inputs)
+        # a silent leader is still waited for whenever the link schedule says its state is
+        # delivered by this tick (deterministic); only a dead one (liveliness) is not
+        if not ready and assigned not in state.gone:
+            return state, None, None
+        state = _watch_silence(state, assigned, fresh(message if ready else None, tick,
+                                                      p.timeout_ticks), tick, p)
+    effective = effective_relation(state, p)
+    leader: LeaderState | None = None
+    age = 0
+    if effective.leader is not None:
+        if effective.leader != assigned:
+            state = improvise(state, effective.leader, p)
+        state, ready, message = _leader_view(state, effective.leader, inputs)
+        if not ready:
+            if effective.leader != assigned:
+                return state, None, None
+            message = None
+        if message is not None:
+            age = tick - message.tick
+            leader = leader_state(message, age, p)
+    state, event = policy_event(state, effective, p)
+    obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius,
+                      np.asarray(sense.ir_m, dtype=float), sense.target, leader)
+    xi_heading, xi_velocity = rng.standard_normal(2)
+    decision = decide(obs, effective, p.sensors, p.params, float(xi_heading), float(xi_velocity))
+    diag = StepDiag(decision, effective, state.v, age, event)
+    state = replace(state, v=decision.v_next)
+    return state, Cmd(tick=tick, robot=p.robot, v=decision.v_next, omega=decision.omega), diag
