@@ -64,6 +64,7 @@ class AgentNode:
         self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
         self._leader_subs: dict[int, Subscription] = {}
+        self._synced: object = None  # the state's links the subscriptions were last matched to
         self._subs = [
             bus.subscribe(keys.sense(robot_id), self.on_sense),
             bus.subscribe(keys.team_command(), self.on_command),
@@ -95,6 +96,9 @@ class AgentNode:
     def _sync_links(self) -> None:
         """Subscribe to the leaders the state listens to, and only those."""
         links = self.state.links
+        if links is self._synced:
+            return
+        self._synced = links
         for leader in [j for j in self._leader_subs if j not in links]:
             self._leader_subs.pop(leader).undeclare()
         for leader in [j for j in links if j not in self._leader_subs]:

@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
+from msgspec.structs import replace
 
 from agents.controller import Decision, LeaderState, Observation, decide
 from agents.formations import relation_after_losses
@@ -46,15 +48,13 @@ class AgentParams:
     seed: int
     faults: tuple[FaultRule, ...]
     lockstep: bool = True
+    radius: float = field(init=False)
+    timeout_ticks: int = field(init=False)
+    """leader_timeout_s in ticks (at least one)."""
 
-    @property
-    def radius(self) -> float:
-        return self.radii[self.robot]
-
-    @property
-    def timeout_ticks(self) -> int:
-        """leader_timeout_s in ticks (at least one)."""
-        return max(1, round(self.params.leader_timeout_s / self.dt))
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", self.radii[self.robot])
+        object.__setattr__(self, "timeout_ticks", max(1, round(self.params.leader_timeout_s / self.dt)))
 
 
 def agent_params(config: RunConfig, robot: int, params: Params, lockstep: bool = True) -> AgentParams:
@@ -66,8 +66,7 @@ def agent_params(config: RunConfig, robot: int, params: Params, lockstep: bool =
                        tuple(config.faults), lockstep)
 
 
-@dataclass(frozen=True)
-class AgentState:
+class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """What one agent carries from tick to tick.
 
     ``team`` is every robot's relation as commanded so far; ``gone`` the robots
@@ -80,11 +79,11 @@ class AgentState:
 
     team: Mapping[int, Relation]
     v: float = 0.0
-    links: Mapping[int, LeaderLink[State]] = field(default_factory=dict)
-    link_stats: LinkStats = field(default_factory=LinkStats)
+    links: Mapping[int, LeaderLink[State]] = msgspec.field(default_factory=dict)
+    link_stats: LinkStats = msgspec.field(default_factory=LinkStats)
     gone: frozenset[int] = frozenset()
     silent: frozenset[int] = frozenset()
-    heard: Mapping[int, int] = field(default_factory=dict)
+    heard: Mapping[int, int] = msgspec.field(default_factory=dict)
     improvised: frozenset[int] = frozenset()
     pending: tuple[TeamCommand, ...] = ()
     seen_commands: frozenset[int] = frozenset()
@@ -239,6 +238,8 @@ def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
 def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tuple[AgentState, str | None]:
     """An /events line whenever the leader-loss policy changes whom this robot follows."""
     before, assigned_before, assigned = state.announced, state.assigned_then, relation(state, p)
+    if before == effective and assigned_before == assigned:
+        return state, None
     state = replace(state, announced=effective, assigned_then=assigned)
     diverted = effective != assigned
     was_diverted = before is not None and before != assigned_before
