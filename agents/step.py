@@ -72,9 +72,9 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     ``team`` is every robot's relation as commanded so far; ``gone`` the robots
     whose liveliness token vanished, ``silent`` the leaders unheard for the
     timeout; ``heard`` the tick each watched leader was last heard at;
-    ``improvised`` leaders taken on by the loss policy and not yet heard (not
-    waited for: their state of this tick may have gone out before the link
-    was opened); ``links`` the leaders this robot listens to.
+    ``improvised`` leaders taken on by the loss policy whose link has brought
+    nothing yet (not waited for: what they sent before it was opened never
+    comes); ``links`` the leaders this robot listens to.
     """
 
     team: Mapping[int, Relation]
@@ -203,13 +203,18 @@ def receive_liveliness(state: AgentState, robot: int, alive: bool, p: AgentParam
 
 
 def _leader_view(state: AgentState, leader: int, inputs: StepInputs) -> tuple[AgentState, bool, State | None]:
-    """(state, ready to step, the freshest state of ``leader`` delivered by this tick)."""
-    ready, message = state.links[leader].view(inputs.sense.tick, inputs.now_ms)
-    if not ready and leader in state.improvised:
-        return state, True, None
-    if ready and message is not None and leader in state.improvised:
-        state = replace(state, improvised=state.improvised - {leader})
-    return state, ready, message
+    """(state, ready to step, the freshest state of ``leader`` delivered by this tick).
+
+    A leader taken on by the loss policy is not waited for until its link has
+    brought a first message: what it sent before the link was opened never comes.
+    """
+    link = state.links[leader]
+    ready, message = link.view(inputs.sense.tick, inputs.now_ms)
+    if leader not in state.improvised or (ready and message is None):
+        return state, ready, message
+    if ready or link.arrivals:
+        return replace(state, improvised=state.improvised - {leader}), ready, message
+    return state, True, None
 
 
 def _watch_silence(state: AgentState, leader: int, message: State | None, tick: int,

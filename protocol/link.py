@@ -41,9 +41,12 @@ class LeaderLink(Generic[M]):
         self._in_flight: list[tuple[float, int, int, M]] = []  # (due ms, order, copies, message)
         self._order = 0
         self._latest: M | None = None
+        self.arrivals = 0
+        """Messages that reached this end of the link (whatever their fate)."""
 
     def arrive(self, message: M, now_ms: float = 0.0) -> None:
         """A message from the leader reached this process (at ``now_ms``, realtime)."""
+        self.arrivals += 1
         if self._inbox is not None:
             self._inbox.arrive(message.tick, message)
             return
