@@ -25,8 +25,8 @@ MAX_KEYS_SHOWN = 5
 class MalformedLog:
     """Counts malformed messages per key; ``report(text)`` is called at a bounded rate.
 
-    ``report`` publishes the line (an /events record); ``clock`` is the wall clock
-    in seconds (injectable for tests).
+    ``source`` names the process in its log; ``report`` publishes the line (an
+    /events record); ``clock`` is the wall clock in seconds (injectable for tests).
     """
 
     def __init__(self, source: str, report: Callable[[str], None],
@@ -57,15 +57,15 @@ class MalformedLog:
             return
         more = sum(self._unreported.values())
         if more == 1:
-            text = f"{self.source}: ignored a malformed message on {self._last_error}"
+            text = f"malformed message on {self._last_error}"
         else:
             keys = sorted(self._unreported.items(), key=lambda item: (-item[1], item[0]))
             parts = ", ".join(f"{key} x{n}" for key, n in keys[:MAX_KEYS_SHOWN])
             if len(keys) > MAX_KEYS_SHOWN:
                 parts += f", {len(keys) - MAX_KEYS_SHOWN} more keys"
-            text = (f"{self.source}: ignored {more} malformed messages ({parts}; {self.total} in "
-                    f"all); the last on {self._last_error}")
+            text = (f"{more} malformed messages ({parts}; {self.total} in all); the last on "
+                    f"{self._last_error}")
         self._unreported.clear()
         self._last_report = self.clock()
-        log.warning("%s", text)
+        log.warning("%s: ignored %s", self.source, text)
         self.report(text)

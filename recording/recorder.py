@@ -33,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
+from protocol.malformed import MalformedLog
 from protocol.messages import Cmd, Event, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
 from recording import scene
 from recording.records import (
@@ -85,7 +86,9 @@ class Recorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.messages = 0
-        self.malformed = 0
+        self.strays = MalformedLog("recorder", lambda text: self.event(
+            self._now, text, LogLevel.Warning, "recorder"))
+        """Malformed messages, counted per topic and reported on /events at a bounded rate."""
         self.last_tick = -1  # of the latest truth written
         self.closed = False
         self._flush_every = max(1, round(1.0 / config.dt))
@@ -186,8 +189,7 @@ class Recorder:
         try:
             message = decode_any(payload)
         except CodecError as error:
-            self.malformed += 1
-            self.event(self._now, f"malformed message on {topic[1:]}: {error}", LogLevel.Warning)
+            self.strays.note(topic[1:], error)
             return
         if isinstance(message, Truth):
             for sense in message.senses:
@@ -214,6 +216,11 @@ class Recorder:
 
     _now = 0.0
     _map: WorldMap | None = None
+
+    @property
+    def malformed(self) -> int:
+        """Malformed messages received so far."""
+        return self.strays.total
 
     def _time_of(self, message: Message) -> float:
         t = getattr(message, "t_s", None)
@@ -259,6 +266,7 @@ class Recorder:
         """Finish the file: summary and index written; safe to call twice."""
         if self.closed:
             return
+        self.strays.flush()
         self.closed = True
         self.writer.finish()  # type: ignore[no-untyped-call]
         self._stream.close()

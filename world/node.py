@@ -24,9 +24,11 @@ import numpy as np
 from protocol.bus import Bus
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
+from protocol.malformed import MalformedLog
 from protocol.messages import (
     Cmd,
     Contact,
+    Event,
     RobotTruth,
     RunConfig,
     Sense,
@@ -76,7 +78,7 @@ class WorldNode:
         self.tick = 0
         self.dt = config.dt
         self.contacts: list[Contact] = []
-        self.malformed = 0
+        self.malformed = MalformedLog("world", self._report)
         self.silent_ticks = 0
         self._cmds: dict[int, Cmd] = {}
         self._received: list[Cmd] = []  # since the last truth, for the recorder
@@ -100,8 +102,7 @@ class WorldNode:
         try:
             cmd = decode(payload, Cmd)
         except CodecError as error:
-            self.malformed += 1
-            log.warning("world: ignored a malformed cmd on %s: %s", key, error)
+            self.malformed.note(key, error)
             return
         if cmd.robot not in self.index:
             return
@@ -112,12 +113,15 @@ class WorldNode:
             if self.after_cmd is not None:
                 self.after_cmd()
 
+    def _report(self, text: str) -> None:
+        self.bus.publish(self.keys.event(), encode(Event(
+            t_s=self.t_s, text=text, level="warning", source="world")))
+
     def on_command(self, key: str, payload: bytes) -> None:
         try:
             self._pending.append(decode(payload, TeamCommand))
         except CodecError as error:
-            self.malformed += 1
-            log.warning("world: ignored a malformed team command on %s: %s", key, error)
+            self.malformed.note(key, error)
 
     def _apply_commands(self) -> None:
         for command in [c for c in self._pending if c.tick <= self.tick]:
@@ -153,7 +157,7 @@ class WorldNode:
             robots=[RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]),
                                v=float(v), alive=bool(a))
                     for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
-            contacts=self.contacts, malformed=self.malformed, senses=senses)
+            contacts=self.contacts, malformed=self.malformed.total, senses=senses)
 
     def _publish_truth(self) -> None:
         """The pending tick's truth, with the commands of that tick (or older) received so far."""
@@ -197,6 +201,7 @@ class WorldNode:
         self.alive[self.index[robot]] = alive
 
     def close(self) -> None:
+        self.malformed.flush()
         for sub in self._subs:
             sub.undeclare()
         self._subs = []

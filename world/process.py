@@ -72,7 +72,7 @@ class WorldProcess:
         try:
             control = decode(payload, Control)
         except CodecError as error:
-            log.warning("ignored a malformed control message: %s", error)
+            self.world.malformed.note(key, error)
             return
         if control.action == "start":
             self.started.set()
