@@ -14,13 +14,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import wrap, wrap_angles
+
 FloatArray = NDArray[np.float64]
-
-
-def wrap(angle: float) -> float:
-    """An angle wrapped to (-pi, pi]."""
-    wrapped = math.remainder(angle, math.tau)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def bearing(x_i: float, y_i: float, x_j: float, y_j: float) -> float:
@@ -187,7 +183,7 @@ def forcelet_field(
     phi: FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
 ) -> FloatArray:
     """Sum of eq. 11's force-lets sampled over headings ``phi`` (Fig. 7's plots)."""
-    diff = np.pi - np.remainder(np.pi - (phi[:, None] - psi_s[None, :]), 2 * np.pi)  # (-pi, pi]
+    diff = wrap_angles(phi[:, None] - psi_s[None, :])
     result: FloatArray = np.sum(lambda_s * diff * np.exp(-(diff**2) / (2 * sigma_s**2)), axis=1)
     return result
 

@@ -6,12 +6,12 @@ predicted hit on the leader's body is the leader, not an obstacle.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol import geometry
 from protocol.messages import SensorSpec
 
 FloatArray = NDArray[np.float64]
@@ -34,32 +34,22 @@ def sensor_model(spec: SensorSpec) -> SensorModel:
 
 
 def ray_offsets(spec: SensorSpec) -> FloatArray:
-    """(n_sensors, rays) ray angles from the heading, spread evenly over each sector."""
-    zeta = np.asarray(spec.zeta, dtype=float)
-    k = spec.rays_per_sensor
-    spread = (
-        np.zeros(1) if k == 1
-        else np.linspace(-spec.sector_width / 2, spec.sector_width / 2, k)
-    )
-    result: FloatArray = zeta[:, None] + spread[None, :]
-    return result
+    """(n_sensors, rays) ray angles from the heading: the world's fan (protocol.geometry)."""
+    return geometry.ray_offsets(spec.zeta, spec.sector_width, spec.rays_per_sensor)
 
 
 def predicted_disc_readings(
     x: float, y: float, phi: float, radius: float, offsets: FloatArray,
     x_j: float, y_j: float, radius_j: float,
 ) -> FloatArray:
-    """(n_sensors,) distance from the body surface to the disc (x_j, y_j, R_j); inf if missed."""
+    """(n_sensors,) distance from the body surface to the disc (x_j, y_j, R_j); inf if missed.
+
+    The rays start on the body surface, as the world's sensors cast them.
+    """
     angles = phi + offsets
     dx, dy = np.cos(angles), np.sin(angles)
-    ox, oy = x + radius * dx, y + radius * dy
-    fx, fy = ox - x_j, oy - y_j
-    b = fx * dx + fy * dy
-    c = fx * fx + fy * fy - radius_j * radius_j
-    disc = b * b - c
-    with np.errstate(invalid="ignore"):
-        t = -b - np.sqrt(disc)
-    t = np.where((disc >= 0) & (t >= 0), t, math.inf)
-    t = np.where(c <= 0, 0.0, t)
+    ox, oy = radius * dx + x, radius * dy + y
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = geometry.ray_circle_hits(ox, oy, dx, dy, x_j, y_j, radius_j * radius_j)
     result: FloatArray = t.min(axis=1)
     return result

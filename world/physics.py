@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from protocol.geometry import concat_ranges, wrap_angles
 from world.arena import Arena
 
 FloatArray = NDArray[np.float64]
@@ -35,12 +36,6 @@ SMALL_TEAM = 48
 _BOUND_SLACK = 1e-6
 
 
-def wrap(angle: FloatArray | float) -> FloatArray:
-    """Wrap angles (rad) to (-pi, pi], element-wise."""
-    a = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
-    return np.where(a <= -np.pi, a + 2.0 * np.pi, a)
-
-
 def step_unicycle(poses: FloatArray, v: FloatArray, omega: FloatArray, dt: float) -> FloatArray:
     """Forward-Euler unicycle step: poses (N, 3) x, y, phi; v (N,) m/s; omega (N,) rad/s; dt s."""
     p = np.asarray(poses, dtype=np.float64)
@@ -53,7 +48,7 @@ def step_unicycle(poses: FloatArray, v: FloatArray, omega: FloatArray, dt: float
     out = np.empty_like(p)
     out[:, 0] = p[:, 0] + v_ * np.cos(p[:, 2]) * dt
     out[:, 1] = p[:, 1] + v_ * np.sin(p[:, 2]) * dt
-    out[:, 2] = wrap(p[:, 2] + w_ * dt)
+    out[:, 2] = wrap_angles(p[:, 2] + w_ * dt)
     return out
 
 
@@ -152,18 +147,10 @@ def _dense_candidates(n: int, n_c: int, n_p: int) -> _Cand:
     return _Cand(*cols)
 
 
-def _expand(starts: IntArray, counts: IntArray) -> tuple[IntArray, IntArray]:
-    """Concatenated ranges [s, s + c): (group index, value) per element."""
-    group = np.repeat(np.arange(starts.shape[0]), counts)
-    first = np.cumsum(counts) - counts
-    vals = starts[group] + (np.arange(group.shape[0]) - first[group])
-    return group.astype(np.int64), vals.astype(np.int64)
-
-
 def _polygon_geometry(q: FloatArray, pi: IntArray, pk: IntArray, arena: Arena) -> _PolyGeom:
     """Closest boundary point, distance, inside flag and edge normal per (robot, polygon)."""
     counts = arena.polygon_edge_count[pk]
-    grp, edge = _expand(arena.polygon_edge_start[pk], counts)
+    grp, edge = concat_ranges(arena.polygon_edge_start[pk], counts)
     starts = np.cumsum(counts) - counts
     px, py = q[pi[grp], 0], q[pi[grp], 1]
     s = arena.segments[edge]

@@ -3,7 +3,10 @@
 A ray is an origin o (m) and a unit direction d; a hit is reported as the
 distance t >= 0 (m) along the ray, ``inf`` where the ray misses.
 
-Dense kernels (``ray_segment_distance``, ``ray_circle_distance``) test every
+Element-wise kernels (``segment_distance``, ``segment_distance_cols``,
+``circle_distance`` and protocol.geometry's ``ray_circle_hits``) broadcast
+their arguments; the sensors call them on their own array layouts.  Dense
+kernels (``ray_segment_distance``, ``ray_circle_distance``) test every
 ray against every target and return (M, S) / (M, C). Pair-wise kernels
 (``*_pairs``) test row i of the rays against row i of the targets and return
 (P,), so culled pair lists cost O(P) instead of O(M x C); reduce them per ray
@@ -16,10 +19,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import ray_circle_hits
+
 FloatArray = NDArray[np.float64]
 
 
-def _segment_t(
+def segment_distance(
     ox: FloatArray,
     oy: FloatArray,
     dx: FloatArray,
@@ -33,10 +38,10 @@ def _segment_t(
     """
     x0, y0 = seg[..., 0], seg[..., 1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return _segment_cols(ox, oy, dx, dy, x0, y0, seg[..., 2] - x0, seg[..., 3] - y0)
+        return segment_distance_cols(ox, oy, dx, dy, x0, y0, seg[..., 2] - x0, seg[..., 3] - y0)
 
 
-def _segment_cols(
+def segment_distance_cols(
     ox: FloatArray,
     oy: FloatArray,
     dx: FloatArray,
@@ -46,7 +51,7 @@ def _segment_cols(
     ex: FloatArray,
     ey: FloatArray,
 ) -> FloatArray:
-    """``_segment_t`` with the segment given as start (x0, y0) and edge vector (ex, ey).
+    """``segment_distance`` with the segment given as start (x0, y0) and edge vector (ex, ey).
 
     Call under ``np.errstate(divide="ignore", invalid="ignore")``.
     """
@@ -60,7 +65,7 @@ def _segment_cols(
     return np.where(hit, t, np.inf)
 
 
-def _circle_t(
+def circle_distance(
     ox: FloatArray,
     oy: FloatArray,
     dx: FloatArray,
@@ -74,31 +79,7 @@ def _circle_t(
     """
     r = circ[..., 2]
     with np.errstate(invalid="ignore", divide="ignore"):
-        return _circle_cols(ox, oy, dx, dy, circ[..., 0], circ[..., 1], r * r)
-
-
-def _circle_cols(
-    ox: FloatArray,
-    oy: FloatArray,
-    dx: FloatArray,
-    dy: FloatArray,
-    cx: FloatArray,
-    cy: FloatArray,
-    r2: FloatArray,
-) -> FloatArray:
-    """``_circle_t`` with the circle given as centre (cx, cy) and squared radius r2.
-
-    Call under ``np.errstate(invalid="ignore", divide="ignore")``.
-    """
-    fx = ox - cx
-    fy = oy - cy
-    b = fx * dx + fy * dy
-    c = fx * fx + fy * fy - r2
-    disc = b * b - c
-    # Near root written as c / (far root): no cancellation when the hit is close.
-    t = c / (np.sqrt(disc) - b)
-    t = np.where((disc >= 0.0) & (b < 0.0), t, np.inf)
-    return np.where(c <= 0.0, 0.0, t)
+        return ray_circle_hits(ox, oy, dx, dy, circ[..., 0], circ[..., 1], r * r)
 
 
 def _check_rays(origins: FloatArray, directions: FloatArray) -> None:
@@ -118,7 +99,7 @@ def ray_segment_distance(origins: FloatArray, directions: FloatArray, segments: 
     d = np.asarray(directions, dtype=np.float64)
     s = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
     _check_rays(o, d)
-    return _segment_t(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], s[None, :, :])
+    return segment_distance(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], s[None, :, :])
 
 
 def ray_circle_distance(origins: FloatArray, directions: FloatArray, circles: FloatArray) -> FloatArray:
@@ -131,7 +112,7 @@ def ray_circle_distance(origins: FloatArray, directions: FloatArray, circles: Fl
     d = np.asarray(directions, dtype=np.float64)
     c = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
     _check_rays(o, d)
-    return _circle_t(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], c[None, :, :])
+    return circle_distance(o[:, :1], o[:, 1:], d[:, :1], d[:, 1:], c[None, :, :])
 
 
 def ray_segment_distance_pairs(origins: FloatArray, directions: FloatArray, segments: FloatArray) -> FloatArray:
@@ -142,7 +123,7 @@ def ray_segment_distance_pairs(origins: FloatArray, directions: FloatArray, segm
     _check_rays(o, d)
     if s.shape != (o.shape[0], 4):
         raise ValueError(f"segments must be ({o.shape[0]}, 4), got {s.shape}")
-    return _segment_t(o[:, 0], o[:, 1], d[:, 0], d[:, 1], s)
+    return segment_distance(o[:, 0], o[:, 1], d[:, 0], d[:, 1], s)
 
 
 def ray_circle_distance_pairs(origins: FloatArray, directions: FloatArray, circles: FloatArray) -> FloatArray:
@@ -153,7 +134,7 @@ def ray_circle_distance_pairs(origins: FloatArray, directions: FloatArray, circl
     _check_rays(o, d)
     if c.shape != (o.shape[0], 3):
         raise ValueError(f"circles must be ({o.shape[0]}, 3), got {c.shape}")
-    return _circle_t(o[:, 0], o[:, 1], d[:, 0], d[:, 1], c)
+    return circle_distance(o[:, 0], o[:, 1], d[:, 0], d[:, 1], c)
 
 
 def cast(

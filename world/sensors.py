@@ -16,8 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from protocol.geometry import concat_ranges, ray_circle_hits, ray_offsets
 from world.arena import N_WALLS, Arena
-from world.raycast import _circle_cols, _circle_t, _segment_cols, _segment_t
+from world.raycast import circle_distance, segment_distance, segment_distance_cols
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -63,12 +64,7 @@ class SensorLayout:
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0.0):
             raise ValueError(f"noise_std must be >= 0 m, got {self.noise_std}")
         n = int(self.rays_per_sensor)
-        if n == 1:
-            spread = np.zeros(1)
-        else:
-            w = float(self.sector_width)
-            spread = np.linspace(-0.5 * w, 0.5 * w, n)
-        offsets = zeta[:, None] + spread[None, :]
+        offsets = ray_offsets(zeta, float(self.sector_width), n)
         # (1, k) with k = r * n_sensors + s: the ray order used by read_ir
         ray_major = np.ascontiguousarray(offsets.T.reshape(1, -1))
         for a in (zeta, offsets, ray_major):
@@ -102,15 +98,6 @@ def _group_min(best: FloatArray, rows: IntArray, vals: FloatArray) -> None:
     red = np.minimum.reduceat(vals, starts, axis=0)
     u = rows[starts]
     best[u] = np.minimum(best[u], red)
-
-
-def _expand(starts: IntArray, counts: IntArray) -> tuple[IntArray, IntArray]:
-    """Concatenate ranges [s, s + c): returns (group index, value) per element."""
-    total = int(counts.sum())
-    group = np.repeat(np.arange(starts.shape[0]), counts)
-    first = np.cumsum(counts) - counts
-    vals = starts[group] + (np.arange(total) - first[group])
-    return group.astype(np.int64), vals.astype(np.int64)
 
 
 def _cross_pairs(a: FloatArray, b: FloatArray, r: float) -> tuple[IntArray, IntArray]:
@@ -191,18 +178,18 @@ def read_ir(
         best = _small_best(p, rad, act, rays, max_range, arena)
     elif method == "dense":
         act_idx = np.flatnonzero(act)
-        best = _segment_t(ox, oy, dx, dy, arena.segments[:, None, None, :]).min(axis=0)
+        best = segment_distance(ox, oy, dx, dy, arena.segments[:, None, None, :]).min(axis=0)
         discs = np.column_stack([p[act_idx, :2], rad[act_idx]])
         targets = np.vstack([arena.circles, discs])
         if targets.shape[0]:
-            t = _circle_t(ox, oy, dx, dy, targets[:, None, None, :])
+            t = circle_distance(ox, oy, dx, dy, targets[:, None, None, :])
             t[n_circ + np.arange(act_idx.shape[0]), act_idx, :] = np.inf
             best = np.minimum(best, t.min(axis=0))
         best = np.minimum(best, max_range)
     else:
         act_idx = np.flatnonzero(act)
         walls = arena.segments[:N_WALLS, None, None, :]
-        best = np.minimum(_segment_t(ox, oy, dx, dy, walls).min(axis=0), max_range)
+        best = np.minimum(segment_distance(ox, oy, dx, dy, walls).min(axis=0), max_range)
         reach = rad + max_range + _CULL_SLACK
         centres = p[:, :2]
         _polygon_pairs(best, centres, reach, ox, oy, dx, dy, arena)
@@ -255,11 +242,11 @@ def _small_best(
         if n_s:
             x0, y0, ex, ey = tab.segment_cols[:, sj, None]
             s = slice(None, n_s)
-            vals.append(_segment_cols(ox[s], oy[s], dx[s], dy[s], x0, y0, ex, ey))
+            vals.append(segment_distance_cols(ox[s], oy[s], dx[s], dy[s], x0, y0, ex, ey))
         if ci.shape[0]:
             cx, cy, r = tgt[:, cj, None]
             s = slice(n_s, None)
-            vals.append(_circle_cols(ox[s], oy[s], dx[s], dy[s], cx, cy, r * r))
+            vals.append(ray_circle_hits(ox[s], oy[s], dx[s], dy[s], cx, cy, r * r))
     np.minimum.at(best, rows, vals[0] if len(vals) == 1 else np.concatenate(vals))
     return best
 
@@ -290,10 +277,10 @@ def _polygon_pairs(
     d = np.hypot(centres[i, 0] - pb[kk, 0], centres[i, 1] - pb[kk, 1])
     keep = d <= reach[i] + pb[kk, 2]
     i, kk = i[keep], kk[keep]
-    grp, edge = _expand(arena.polygon_edge_start[kk], arena.polygon_edge_count[kk])
+    grp, edge = concat_ranges(arena.polygon_edge_start[kk], arena.polygon_edge_count[kk])
     rows = i[grp]
     seg = arena.segments[edge][:, None, :]
-    vals = _segment_t(ox[rows], oy[rows], dx[rows], dy[rows], seg)
+    vals = segment_distance(ox[rows], oy[rows], dx[rows], dy[rows], seg)
     _group_min(best, rows, vals)
 
 
@@ -336,5 +323,5 @@ def _disc_pairs(
         return
     rows = np.concatenate(rows_l)
     tgt = np.vstack(tgt_l)[:, None, :]
-    vals = _circle_t(ox[rows], oy[rows], dx[rows], dy[rows], tgt)
+    vals = circle_distance(ox[rows], oy[rows], dx[rows], dy[rows], tgt)
     _group_min(best, rows, vals)

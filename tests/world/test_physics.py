@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from protocol.geometry import wrap_angles as wrap
 from world.arena import Arena, make_arena
-from world.physics import Contact, resolve_collisions, step_unicycle, wrap
+from world.physics import Contact, resolve_collisions, step_unicycle
 
 R = 0.1
 V, DT, STEPS = 0.3, 0.05, 200
