@@ -97,18 +97,19 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
     if relation.kind == "line":
         psi_ij = dyn.bearing(obs.x, obs.y, j.x, j.y)
         d_ij = dyn.gap(obs.x, obs.y, j.x, j.y, obs.radius, j.radius)
-        psi_d = dyn.line_desired_direction(psi_ij, relation.side)
+        rate = dyn.line_rate(obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line,
+                             p.delta_psi, p.mu, p.c4_line_side)
         psi_approach, psi_divert = dyn.line_attractor_directions(
-            psi_d, p.delta_psi, relation.side, p.c4_line_side)
+            dyn.line_desired_direction(psi_ij, relation.side), p.delta_psi, relation.side,
+            p.c4_line_side)
         k_app = dyn.approach_strength(d_ij, relation.d, p.mu)
-        rate = (dyn.approach_rate(obs.phi, psi_approach, p.k_line, k_app)
-                + dyn.divert_rate(obs.phi, psi_divert, p.k_line, 1.0 - k_app))
+        k_div = dyn.divert_strength(d_ij, relation.d, p.mu)
         direction = dyn.line_resultant_attractor(psi_ij, d_ij, relation.d, relation.side,
                                                  p.delta_psi, p.mu, p.c4_line_side)
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
         attractors: tuple[tuple[float, float], ...] = (
-            (p.k_line * k_app, psi_approach), (p.k_line * (1.0 - k_app), psi_divert))
+            (p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
     else:
         if relation.kind == "oblique":
             tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,
@@ -122,9 +123,13 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
                 return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0,
                                       ((gain, j.phi),))
-        direction = dyn.bearing(obs.x, obs.y, tx, ty)
-        rate = (dyn.oblique_rate if relation.kind == "oblique" else dyn.column_rate)(
-            obs.phi, direction, gain)
+        if relation.kind == "oblique":
+            direction = dyn.virtual_leader_direction(obs.x, obs.y, j.x, j.y, j.phi, relation.d,
+                                                     relation.theta, obs.radius, j.radius)
+            rate = dyn.oblique_rate(obs.phi, direction, gain)
+        else:
+            direction = dyn.bearing(obs.x, obs.y, tx, ty)
+            rate = dyn.column_rate(obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
         speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
         attractors = ((gain, direction),)

@@ -39,7 +39,8 @@ def column_16(duration_s: float = 60.0) -> Scenario:
     """16 robots in a column, from the test case's TOML with a longer run."""
     text, count = re.subn(r"(?m)^duration_s\s*=.*$", f"duration_s = {duration_s:g}",
                           COLUMN_16.read_text())
-    assert count == 1, "column-16.toml: expected one duration_s line"
+    if count != 1:
+        raise ValueError(f"{COLUMN_16}: expected one duration_s line, found {count}")
     return parse_scenario(text, COLUMN_16)
 
 

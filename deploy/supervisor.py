@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from agents.params import Params
@@ -95,16 +95,6 @@ class Child:
         except OSError:
             return ""
         return "\n".join(text[-lines:])
-
-
-@dataclass
-class Launch:
-    """What the supervisor passes to its children."""
-
-    connect: list[str]
-    mode: str
-    run: str
-    extra: dict[str, list[str]] = field(default_factory=dict)
 
 
 class Supervisor:

@@ -106,10 +106,6 @@ class LinkSchedule:
     _blocks: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
     _bad: list[bool] = field(default_factory=list, repr=False)
 
-    @property
-    def faulty(self) -> bool:
-        return bool(self.rules)
-
     def max_delay(self) -> float:
         return max((r.latency + r.jitter + (3 if r.reorder else 0) for r in self.rules), default=0.0)
 

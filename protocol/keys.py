@@ -86,11 +86,3 @@ class Keys:
     def alive(self, role: str, ident: int | str = "") -> str:
         suffix = f"/{ident}" if ident != "" else ""
         return f"{self.prefix}/alive/{role}{suffix}"
-
-    def robot_of(self, key: str) -> int:
-        """The robot id in a ``robot/<id>/...`` key; ValueError if there is none."""
-        parts = key.split("/")
-        try:
-            return int(parts[parts.index("robot") + 1])
-        except (ValueError, IndexError):
-            raise ValueError(f"key {key!r} names no robot") from None

@@ -73,7 +73,8 @@ def desired_positions(
     poses: FloatArray, phibar: FloatArray, relation: Relation, radius_i: float, radius_j: float
 ) -> FloatArray:
     """(T, 2) p_i* over time for one follower, from its leader's poses and phibar."""
-    assert relation.leader is not None
+    if relation.leader is None:
+        raise ValueError(f"robot {relation.robot} leads the team: it has no desired position")
     j = relation.leader
     centre = relation.d + radius_i + radius_j
     h = np.stack([np.cos(phibar[:, j]), np.sin(phibar[:, j])], axis=1)

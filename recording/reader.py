@@ -7,12 +7,10 @@ flushed chunk, which is all the measures need.
 
 from __future__ import annotations
 
-import json
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import msgspec
 import numpy as np
@@ -72,10 +70,6 @@ class Recording:
             return msgspec.json.decode(self.metadata["run"]["config"], type=RunConfig)
         except (KeyError, msgspec.DecodeError) as error:
             raise RecordingError(f"{self.path}: no run configuration in the metadata ({error})") from None
-
-    def run_info(self, name: str) -> Any:
-        value = self.metadata.get("run", {}).get(name)
-        return json.loads(value) if value is not None else None
 
     def poses(self) -> np.ndarray:
         """(T, N, 3) x, y, phi of every robot, in id order."""
