@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -22,6 +23,7 @@ from protocol.keys import Keys
 from protocol.messages import RunConfig
 from recording.truth_log import TruthLog
 from world.node import WorldNode
+from world.ticks import run_ticks
 
 Progress = Callable[[int, int], None]
 
@@ -37,6 +39,34 @@ class RunOutput:
 
 class LockstepError(RuntimeError):
     """An agent did not answer within a tick on the in-process bus (a bug, never a timing)."""
+
+
+class InProcessPacer:
+    """world/ticks.py's waits on one in-process bus: a tick's commands are in once it is pumped."""
+
+    lock = nullcontext()
+
+    def __init__(self, bus: InProcessBus, world: WorldNode, ticks: int,
+                 progress: Progress | None, between_ticks: Callable[[], None] | None) -> None:
+        self.bus, self.world, self.ticks = bus, world, ticks
+        self.progress, self.between_ticks = progress, between_ticks
+
+    def hold(self, tick: int) -> None:
+        """Process faults are for separate processes: nothing to hold for."""
+
+    def await_commands(self, tick: int, last: bool) -> None:
+        self.bus.pump()
+        if not last and not self.world.ready():
+            raise LockstepError(f"tick {tick}: not every agent sent its cmd")
+
+    def after(self, tick: int) -> None:
+        if self.progress is not None and tick % 200 == 0:
+            self.progress(tick, self.ticks)
+        if self.between_ticks is not None:
+            self.between_ticks()
+
+    def finished(self) -> None:
+        self.bus.pump()
 
 
 def run_inprocess(
@@ -61,25 +91,13 @@ def run_inprocess(
         bus.publish(keys.team_command(), encode(command))
     started = time.perf_counter()
     try:
-        for tick in range(ticks + 1):
-            world.begin_tick()
-            bus.pump()
-            if tick == ticks:
-                world.finish()
-                bus.pump()
-                break
-            if not world.ready():
-                raise LockstepError(f"tick {tick}: not every agent sent its cmd")
-            world.end_tick()
-            if progress is not None and tick % 200 == 0:
-                progress(tick, ticks)
-            if between_ticks is not None:
-                between_ticks()
+        run_ticks(world, ticks, InProcessPacer(bus, world, ticks, progress, between_ticks))
     finally:
         wall_s = time.perf_counter() - started
         for agent in agents:
             agent.close()
         world.close()
+        bus.pump()  # their last reports (malformed input) to the observers
     counters = [SimpleNamespace(**a.counters()) for a in agents]
     return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
                      links=link_totals(counters))

@@ -23,6 +23,7 @@ from protocol.messages import Control, RunConfig
 from protocol.transport import RECORDER_WAIT_S, add_transport_arguments, config_from_args, mesh_peers
 from protocol.zenoh_bus import ZenohBus
 from world.node import WorldNode
+from world.ticks import run_ticks
 
 log = logging.getLogger("world")
 
@@ -65,6 +66,11 @@ class WorldProcess:
         self.world.after_cmd = self.ready.notify_all
         self.timeouts = 0
         self.overruns = 0
+        self.lock = bus.lock
+        self._start = time.monotonic()
+        self._holds: set[int] = set()
+        self._timed_from = 1
+        self._clock = [math.nan, math.nan]
         bus.subscribe(keys.control(), self._on_control)
         bus.watch_liveliness(keys.alive("robot", "*"), self._on_liveliness)
 
@@ -106,43 +112,51 @@ class WorldProcess:
                 self.timeouts += 1
                 log.warning("%s %d: not every agent answered within %.1f s", what, tick, timeout_s)
 
+    # --- world/ticks.py's Pacer -------------------------------------------------
+
+    def hold(self, tick: int) -> None:
+        if tick in self._holds:
+            self._hold(tick)
+
+    def await_commands(self, tick: int, last: bool) -> None:
+        now = time.monotonic()
+        self._clock[1] = now
+        if tick == self._timed_from:
+            self._clock[0] = now
+        dt = self.config.dt / self.speed
+        if last:  # let the agents answer the last tick too, then end
+            with self.ready:
+                self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
+        elif self.realtime and tick < WARMUP_TICKS:
+            # warm-up: the first ticks run in lockstep, and the wall clock starts after them,
+            # so that the start-up of many processes (routes being built, code still cold,
+            # the first leader states) does not count as missed deadlines
+            self._await_commands(tick, self.tick_timeout, "warm-up tick")
+            self._start = time.monotonic() - (tick + 1) * dt
+        elif self.realtime:
+            delay = self._start + (tick + 1) * dt - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.5 * dt:
+                self.overruns += 1
+        else:
+            self._await_commands(tick, self.tick_timeout)
+
+    def after(self, tick: int) -> None:
+        """Nothing between two ticks."""
+
+    def finished(self) -> None:
+        """The end is published by ``run``."""
+
     def run(self, ticks: int) -> None:
-        dt = self.config.dt
-        start = time.monotonic()
-        holds = set(self.config.hold_ticks) if not self.realtime else set()
-        timed_from = WARMUP_TICKS if self.realtime else 1
-        clock = [math.nan, math.nan]  # begin of tick timed_from, begin of the latest tick
-        for tick in range(ticks + 1):
-            if tick in holds:
-                self._hold(tick)
-            with self.bus.lock:
-                self.world.begin_tick()
-            clock[1] = time.monotonic()
-            if tick == timed_from:
-                clock[0] = clock[1]
-            if tick == ticks:  # let the agents answer the last tick too, then end
-                with self.ready:
-                    self.ready.wait_for(self.world.ready, timeout=min(1.0, self.tick_timeout))
-                break
-            if self.realtime and tick < WARMUP_TICKS:
-                # warm-up: the first ticks run in lockstep, and the wall clock starts after them,
-                # so that the start-up of many processes (routes being built, code still cold,
-                # the first leader states) does not count as missed deadlines
-                self._await_commands(tick, self.tick_timeout, "warm-up tick")
-                start = time.monotonic() - (tick + 1) * dt / self.speed
-            elif self.realtime:
-                delay = start + (tick + 1) * dt / self.speed - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -0.5 * dt / self.speed:
-                    self.overruns += 1
-            else:
-                self._await_commands(tick, self.tick_timeout)
-            with self.bus.lock:
-                self.world.end_tick()
-        with self.bus.lock:
-            self.world.finish()
-        span = clock[1] - clock[0]  # NaN when the run never reached timed_from
+        """Run the clock through tick ``ticks``, then publish ``run/control`` end."""
+        self._start = time.monotonic()
+        self._holds = set(self.config.hold_ticks) if not self.realtime else set()
+        self._timed_from = WARMUP_TICKS if self.realtime else 1
+        self._clock = [math.nan, math.nan]  # begin of tick timed_from, begin of the latest tick
+        run_ticks(self.world, ticks, self)
+        span = self._clock[1] - self._clock[0]  # NaN when the run never reached timed_from
+        timed_from = self._timed_from
         self.bus.publish(self.keys.control(), encode(Control(
             action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
             timeouts=self.timeouts, clock_hz=(ticks - timed_from) / span if span > 0 else 0.0)))
