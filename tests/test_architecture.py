@@ -129,3 +129,24 @@ def test_scanner_sees_real_imports() -> None:
     world = set().union(*(imported_top_level(s, ("world",)) for s in _sources("world").values()))
     assert {"protocol", "agents", "numpy"} <= agents
     assert {"protocol", "world"} <= world
+
+
+def private_imports(source: str) -> list[str]:
+    """``module.name`` for each private name (``_x``) imported from a project module."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            if node.module.split(".")[0] in PROJECT_PACKAGES:
+                found += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+    return found
+
+
+def test_the_scanner_finds_private_imports() -> None:
+    assert private_imports("from world.raycast import _circle_t, cast\nfrom os import _exit") == [
+        "world.raycast._circle_t"]
+
+
+@pytest.mark.parametrize("package", sorted(PROJECT_PACKAGES))
+def test_no_module_imports_another_ones_private_names(package: str) -> None:
+    bad = {path: names for path, source in _sources(package).items() if (names := private_imports(source))}
+    assert bad == {}
