@@ -135,9 +135,9 @@ def private_imports(source: str) -> list[str]:
     """``module.name`` for each private name (``_x``) imported from a project module."""
     found = []
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            if node.module.split(".")[0] in PROJECT_PACKAGES:
-                found += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+        if (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                and node.module.split(".")[0] in PROJECT_PACKAGES):
+            found += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
     return found
 
 
