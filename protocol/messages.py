@@ -104,7 +104,8 @@ class Diag(Message, frozen=True, kw_only=True, tag="diag"):
     t_s: NonNegative
     robot: RobotId
     regime: Literal["leader", "formation", "obstacle"]
-    leader: RobotId | None
+    leader: RobotId | None = None
+    """None: the team leader (a recording's JSON leaves the field out)."""
     phi: Finite
     v: Finite
     f_obstacles: Finite

@@ -2,12 +2,13 @@
 
 - every key ``formations/<run>/<rest>`` on its own channel ``/<rest>``, transcoded
   from MessagePack to JSON with a JSON Schema generated from the protocol's types
-  (Foxglove does not decode msgpack channels); ``world/truth`` is written as
-  ``/world/truth`` in the record shape of recording/records.py;
+  in the form viewers parse (recording/schemas.py; Foxglove does not decode
+  msgpack channels; a field that is None is left out); ``world/truth`` and
+  ``world/map`` are written in the record shapes of recording/records.py;
 - ``/team/architecture`` at the start and at every switch;
-- Foxglove channels ``/scene`` (foxglove.SceneUpdate), ``/tf``
-  (foxglove.FrameTransforms) and ``/events`` (foxglove.Log), with the schemas
-  the foxglove-sdk message classes carry;
+- Foxglove channels ``/scene`` and ``/scene/arena`` (foxglove.SceneUpdate, see
+  recording/scene.py), ``/tf`` (foxglove.FrameTransforms) and ``/events``
+  (foxglove.Log), with the schemas the foxglove-sdk message classes carry;
 - metadata: the scenario text, the seed, the faults, package versions, the phases.
 
 Log times are sim time anchored at the run's wall-clock start; publish times
@@ -34,11 +35,12 @@ from mcap.writer import CompressionType, Writer
 from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
 from protocol.messages import Cmd, Event, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
-from recording import scene
+from recording import scene, schemas
 from recording.records import (
     ArchitectureRecord,
     TruthRecord,
     architecture_record,
+    map_record,
     truth_record,
 )
 
@@ -46,11 +48,13 @@ log = logging.getLogger(__name__)
 
 PACKAGES = ("attractor-formations", "eclipse-zenoh", "numpy", "msgspec", "mcap", "foxglove-sdk")
 TRAIL_S = 30.0
+"""The trail behind each robot, in sim seconds (a point every half second)."""
 
 
 @cache
 def json_schema(kind: Any) -> bytes:
-    return json.dumps(msgspec.json.schema(kind)).encode()
+    """The channel schema of ``kind``: viewer-parsable (recording/schemas.py)."""
+    return json.dumps(schemas.viewer_schema(kind)).encode()
 
 
 def package_versions() -> dict[str, str]:
@@ -106,7 +110,9 @@ class Recorder:
             [(round(r.from_s / config.dt), f"fault on: {r.describe()}") for r in config.faults] +
             [(round(r.until_s / config.dt), f"fault off: {r.describe()}") for r in config.faults
              if r.until_s < 1e11])
+        self._map: WorldMap = config.world
         self._write_architecture(0.0, config.formation, config.relations)
+        self._write_arena(0.0)
         self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
                         f"{len(config.robots)} robots")
 
@@ -141,7 +147,7 @@ class Recorder:
         return self.start_ns + round(t_s * 1e9)
 
     def write_json(self, topic: str, t_s: float, record: Any) -> None:
-        self._write(self._json_channel(topic, type(record)), t_s, msgspec.json.encode(record))
+        self._write(self._json_channel(topic, type(record)), t_s, schemas.encode(record))
 
     def write_foxglove(self, topic: str, t_s: float, message: SceneUpdate | FrameTransforms | Log) -> None:
         channel = self._channels.get(topic)
@@ -171,6 +177,11 @@ class Recorder:
             t_s, formation, list(relations), list(self.config.robots))
         self.write_json("/team/architecture", t_s, record)
 
+    def _write_arena(self, t_s: float) -> None:
+        """``/scene/arena``: walls, obstacles and the target."""
+        self.write_foxglove("/scene/arena", t_s, scene.scene_update(
+            scene.map_entities(self.log_time(t_s), self._map, self._target)))
+
     def event(self, t_s: float, text: str, level: LogLevel = LogLevel.Info, name: str = "supervisor") -> None:
         """A line on ``/events`` (foxglove.Log)."""
         self.write_foxglove("/events", t_s, Log(timestamp=scene.timestamp(self.log_time(t_s)),
@@ -199,21 +210,25 @@ class Recorder:
         self._record(topic, message)
 
     def _record(self, topic: str, message: Message) -> None:
-        """One message on its own JSON channel."""
-        self._write(self._json_channel(topic, type(message)), self._time_of(message),
-                    msgspec.json.encode(message))
+        """One message on its own JSON channel (the run's configuration is in the metadata)."""
+        if isinstance(message, RunConfig):
+            return
+        if isinstance(message, WorldMap):
+            self.write_json(topic, self._now, map_record(message))
+        else:
+            self.write_json(topic, self._time_of(message), message)
         if isinstance(message, Sense):
             self._ir[message.robot] = message.ir_m
         elif isinstance(message, TeamCommand):
             self._pending.append(message)
         elif isinstance(message, WorldMap):
             self._map = message
+            self._write_arena(self._now)
         elif isinstance(message, Event):
             level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(message.level, LogLevel.Error)
             self.event(message.t_s, message.text, level, message.source)
 
     _now = 0.0
-    _map: WorldMap | None = None
 
     def _time_of(self, message: Message) -> float:
         t = getattr(message, "t_s", None)
@@ -237,6 +252,7 @@ class Recorder:
                 self.event(t, f"formation switch to {command.formation}")
             if command.target is not None:
                 self._target = command.target
+                self._write_arena(t)
                 self.event(t, f"target moved to ({command.target[0]:.2f}, {command.target[1]:.2f})")
         record: TruthRecord = truth_record(truth)
         self.write_json("/world/truth", t, record)
@@ -247,11 +263,12 @@ class Recorder:
         if truth.tick % max(1, self._flush_every // 2) == 0:
             for r in truth.robots:
                 self._trails[r.id].append((r.x, r.y))
-        if second:
-            entities += scene.map_entities(t_ns, self._map or self.config.world, self._target)
-            entities += scene.trail_entities(t_ns, {k: list(v) for k, v in self._trails.items()})
+        entities += scene.trail_entities(t_ns, {  # up to the robot's pose now
+            r.id: [*self._trails.get(r.id, ()), (r.x, r.y)] for r in truth.robots})
+        if second and truth.tick > 0:
+            self._write_arena(t)
         self.write_foxglove("/scene", t, scene.scene_update(entities))
-        self.write_foxglove("/tf", t, scene.transforms(t_ns, truth))
+        self.write_foxglove("/tf", t, scene.transforms(t_ns, truth, self._relations, self._map))
         if second:
             self.writer.flush()  # type: ignore[no-untyped-call]
 
@@ -279,7 +296,8 @@ class LiveView:
 
         self.server = foxglove.start_server(name="attractor-formations", port=port)
         self.channels: dict[str, Any] = {
-            "/scene": SceneUpdateChannel("/scene"), "/tf": FrameTransformsChannel("/tf"),
+            "/scene": SceneUpdateChannel("/scene"), "/scene/arena": SceneUpdateChannel("/scene/arena"),
+            "/tf": FrameTransformsChannel("/tf"),
             "/events": LogChannel("/events")}
 
     def log(self, topic: str, message: Any, log_time_ns: int) -> None:

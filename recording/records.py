@@ -1,4 +1,9 @@
-"""The recorder's own JSON channels: ``/world/truth`` and ``/team/architecture``."""
+"""The recorder's own JSON channels: ``/world/truth``, ``/team/architecture`` and ``/world/map``.
+
+Their shapes are what a viewer's Plot and Raw Messages panels can address by
+message path (``/world/truth.robots[:]{id==1}.v``): objects and arrays of
+objects or numbers, never arrays of arrays (see recording/schemas.py).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,18 @@ from typing import Literal
 
 import msgspec
 
-from protocol.messages import Contact, NonNegative, Relation, RobotId, RobotSpec, RobotTruth, Truth
+from protocol.messages import (
+    Contact,
+    Finite,
+    NonNegative,
+    Positive,
+    Relation,
+    RobotId,
+    RobotSpec,
+    RobotTruth,
+    Truth,
+    WorldMap,
+)
 
 
 class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
@@ -22,8 +38,9 @@ class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
 class ArchitectureRobot(msgspec.Struct, frozen=True, kw_only=True):
     id: RobotId
     radius: float
-    leader: RobotId | None
-    relation: Literal["line", "column", "oblique"] | None
+    leader: RobotId | None = None
+    """None (left out of the JSON): the team leader."""
+    relation: Literal["line", "column", "oblique"] | None = None
     d: float
     theta: float
     side: int
@@ -35,6 +52,52 @@ class ArchitectureRecord(msgspec.Struct, frozen=True, kw_only=True):
     t: NonNegative
     formation: str
     robots: list[ArchitectureRobot]
+
+
+class Bounds(msgspec.Struct, frozen=True, kw_only=True):
+    x_min: Finite
+    y_min: Finite
+    x_max: Finite
+    y_max: Finite
+
+
+class Circle(msgspec.Struct, frozen=True, kw_only=True):
+    x: Finite
+    y: Finite
+    r: Positive
+
+
+class Point(msgspec.Struct, frozen=True, kw_only=True):
+    x: Finite
+    y: Finite
+
+
+class Polygon(msgspec.Struct, frozen=True, kw_only=True):
+    points: list[Point]
+
+
+class MapRecord(msgspec.Struct, frozen=True, kw_only=True):
+    """``/world/map``: the arena's walls (bounds) and obstacles, as named fields."""
+
+    bounds: Bounds
+    circles: list[Circle] = []
+    polygons: list[Polygon] = []
+
+
+def map_record(world: WorldMap) -> MapRecord:
+    x0, y0, x1, y1 = world.bounds
+    return MapRecord(
+        bounds=Bounds(x_min=x0, y_min=y0, x_max=x1, y_max=y1),
+        circles=[Circle(x=x, y=y, r=r) for x, y, r in world.circles],
+        polygons=[Polygon(points=[Point(x=x, y=y) for x, y in poly]) for poly in world.polygons])
+
+
+def world_map(record: MapRecord) -> WorldMap:
+    """The protocol's WorldMap back from its record."""
+    b = record.bounds
+    return WorldMap(bounds=(b.x_min, b.y_min, b.x_max, b.y_max),
+                    circles=[(c.x, c.y, c.r) for c in record.circles],
+                    polygons=[[(p.x, p.y) for p in poly.points] for poly in record.polygons])
 
 
 def truth_record(truth: Truth) -> TruthRecord:

@@ -25,6 +25,7 @@ from matplotlib.patches import Circle, Patch, Polygon, Rectangle
 from protocol.messages import Diag, TeamCommand, WorldMap
 from recording.metrics import PhaseSpec, measure_phases, reference_errors
 from recording.reader import RecordedMessage, Recording, iter_messages, read_recording
+from recording.records import MapRecord, world_map
 
 LETTERS = "ABCD"
 RECENT_S = 15.0
@@ -61,7 +62,7 @@ def read_streams(recording: Recording) -> Streams:
             elif item.topic == "/team/command" and (c := command.decode(item.data)).target is not None:
                 streams.targets.append((c.tick * config.dt, c.target))
             elif item.topic == "/world/map":
-                streams.world = msgspec.json.decode(item.data, type=WorldMap)
+                streams.world = world_map(msgspec.json.decode(item.data, type=MapRecord))
         except (msgspec.DecodeError, msgspec.ValidationError):
             continue  # a malformed message: draw without it
     streams.targets.sort(key=lambda entry: entry[0])

@@ -1,5 +1,11 @@
-"""Foxglove 3D scene from the truth stream: bodies, headings, obstacles, walls, target,
-trails, IR rays and leader links, as foxglove-sdk messages (protobuf, their own schemas).
+"""Foxglove 3D scene from the truth stream, as foxglove-sdk messages (protobuf, their own schemas).
+
+Two topics, because a viewer that seeks shows only the latest message of each:
+``/scene`` (every tick: each robot's body, heading arrow, number, IR rays,
+trail, and the leader-to-follower links) and ``/scene/arena`` (walls,
+obstacles and the target: at the start, at every change and every second).
+``/tf`` places a frame per robot, ``team_leader`` on the team leader and
+``arena`` at the arena's centre, for cameras to follow.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from foxglove.messages import (
     SceneEntity,
     SceneUpdate,
     SpherePrimitive,
+    TextPrimitive,
     Timestamp,
     Vector3,
 )
@@ -29,6 +36,8 @@ from foxglove.messages import (
 from protocol.messages import Relation, Truth, WorldMap
 
 FRAME = "world"
+LEADER_FRAME = "team_leader"
+ARENA_FRAME = "arena"
 PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
 
@@ -55,20 +64,25 @@ def _entity(t_ns: int, ident: str, **primitives: object) -> SceneEntity:
                        lifetime=Duration(sec=0, nsec=0), **primitives)  # type: ignore[arg-type]
 
 
+def disc(x: float, y: float, radius: float, height: float, color: Color, phi: float = 0.0) -> CylinderPrimitive:
+    """An upright cylinder of true ``radius`` standing on z = 0 (both scales 1: a straight side)."""
+    return CylinderPrimitive(pose=pose(x, y, height / 2, phi), size=Vector3(x=2 * radius, y=2 * radius, z=height),
+                             bottom_scale=1.0, top_scale=1.0, color=color)
+
+
 def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> list[SceneEntity]:
-    """Walls, obstacles and the target (re-sent every second so a seek finds them)."""
+    """Walls, obstacles and the target: the ``/scene/arena`` topic."""
     x0, y0, x1, y1 = world.bounds
     grey = Color(r=0.35, g=0.35, b=0.35, a=1.0)
     walls = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.05,
                           points=[Point3(x=x, y=y, z=0.0) for x, y in
                                   ((x0, y0), (x1, y0), (x1, y1), (x0, y1))], color=grey)
-    circles = [CylinderPrimitive(pose=pose(x, y, 0.1), size=Vector3(x=2 * r, y=2 * r, z=0.2),
-                                 color=grey) for x, y, r in world.circles]
+    circles = [disc(x, y, r, 0.2, grey) for x, y, r in world.circles]
     polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.04,
                               points=[Point3(x=x, y=y, z=0.0) for x, y in poly], color=grey)
                 for poly in world.polygons]
-    target_mark = SpherePrimitive(pose=pose(target[0], target[1], 0.05),
-                                  size=Vector3(x=0.15, y=0.15, z=0.15),
+    target_mark = SpherePrimitive(pose=pose(target[0], target[1], 0.15),
+                                  size=Vector3(x=0.3, y=0.3, z=0.3),
                                   color=Color(r=0.9, g=0.1, b=0.1, a=1.0))
     return [_entity(t_ns, "walls", lines=[walls, *polygons]),
             _entity(t_ns, "obstacles", cylinders=circles),
@@ -79,18 +93,23 @@ def robot_entities(
     t_ns: int, truth: Truth, radii: Mapping[int, float], ir: Mapping[int, Sequence[float]],
     ray_angles: Sequence[float], ir_range: float, relations: Sequence[Relation],
 ) -> list[SceneEntity]:
-    """Each robot's body, heading arrow and sensed IR rays; the leader-to-follower links."""
+    """Each robot's body, heading arrow, number and sensed IR rays; the leader-to-follower links.
+
+    The arrow starts at the centre and ends one radius past the rim, along the heading;
+    the number floats beside the body (up and to the right), never over it.
+    """
     entities = []
     where = {r.id: r for r in truth.robots}
     for r in truth.robots:
         radius = radii.get(r.id, 0.1)
         alpha = 1.0 if r.alive else 0.3
-        body = CylinderPrimitive(pose=pose(r.x, r.y, 0.05, r.phi),
-                                 size=Vector3(x=2 * radius, y=2 * radius, z=0.1),
-                                 color=robot_color(r.id, alpha))
-        arrow = ArrowPrimitive(pose=pose(r.x, r.y, 0.11, r.phi), shaft_length=radius * 1.2,
-                               shaft_diameter=0.02, head_length=0.06, head_diameter=0.05,
-                               color=Color(r=0.1, g=0.1, b=0.1, a=alpha))
+        body = disc(r.x, r.y, radius, 0.1, robot_color(r.id, alpha), r.phi)
+        arrow = ArrowPrimitive(pose=pose(r.x, r.y, 0.12, r.phi), shaft_length=radius * 1.4,
+                               shaft_diameter=radius * 0.25, head_length=radius * 0.6,
+                               head_diameter=radius * 0.6, color=Color(r=0.1, g=0.1, b=0.1, a=alpha))
+        label = TextPrimitive(pose=pose(r.x + 1.6 * radius, r.y + 1.6 * radius, 0.15), billboard=True,
+                              font_size=14.0, scale_invariant=True, text=str(r.id),
+                              color=robot_color(r.id, 1.0))
         rays = []
         for zeta, d in zip(ray_angles, ir.get(r.id, ()), strict=False):
             if d < ir_range:
@@ -101,7 +120,7 @@ def robot_entities(
         lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.01, points=rays,
                                color=Color(r=1.0, g=0.6, b=0.0, a=0.9))] if rays else []
         entities.append(_entity(t_ns, f"robot/{r.id}", cylinders=[body], arrows=[arrow],
-                                lines=lines))
+                                lines=lines, texts=[label]))
     links = []
     for rel in relations:
         if rel.leader is not None and rel.leader in where and rel.robot in where:
@@ -124,10 +143,26 @@ def scene_update(entities: list[SceneEntity]) -> SceneUpdate:
     return SceneUpdate(entities=entities)
 
 
-def transforms(t_ns: int, truth: Truth) -> FrameTransforms:
-    """world -> robot_<id> for every robot."""
-    return FrameTransforms(transforms=[
-        FrameTransform(timestamp=timestamp(t_ns), parent_frame_id=FRAME,
-                       child_frame_id=f"robot_{r.id}", translation=Vector3(x=r.x, y=r.y, z=0.0),
-                       rotation=yaw(r.phi))
-        for r in truth.robots])
+def team_leader(truth: Truth, relations: Sequence[Relation]) -> int | None:
+    """The robot that follows no one (the lowest id of them, if several), among those in the truth."""
+    ids = {r.id for r in truth.robots}
+    leaders = sorted(rel.robot for rel in relations if rel.leader is None and rel.robot in ids)
+    return leaders[0] if leaders else None
+
+
+def transforms(t_ns: int, truth: Truth, relations: Sequence[Relation], world: WorldMap) -> FrameTransforms:
+    """world -> robot_<id> for every robot, -> team_leader on the team leader, -> arena at its centre."""
+    stamp = timestamp(t_ns)
+
+    def frame(child: str, x: float, y: float, phi: float) -> FrameTransform:
+        return FrameTransform(timestamp=stamp, parent_frame_id=FRAME, child_frame_id=child,
+                              translation=Vector3(x=x, y=y, z=0.0), rotation=yaw(phi))
+
+    frames = [frame(f"robot_{r.id}", r.x, r.y, r.phi) for r in truth.robots]
+    leader = team_leader(truth, relations)
+    if leader is not None:
+        lead = next(r for r in truth.robots if r.id == leader)
+        frames.append(frame(LEADER_FRAME, lead.x, lead.y, 0.0))
+    x0, y0, x1, y1 = world.bounds
+    frames.append(frame(ARENA_FRAME, (x0 + x1) / 2, (y0 + y1) / 2, 0.0))
+    return FrameTransforms(transforms=frames)

@@ -39,7 +39,8 @@ SCENARIO = "fig9-diamond-column"
 DURATION_S = 40.0
 ROBOTS = (0, 1, 2, 3)
 VOLATILE = ("wall_s", "out", "recording", "complete", "messages")
-FOXGLOVE = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/events": "foxglove.Log"}
+FOXGLOVE = {"/scene": "foxglove.SceneUpdate", "/scene/arena": "foxglove.SceneUpdate",
+            "/tf": "foxglove.FrameTransforms", "/events": "foxglove.Log"}
 REQUIRED_JSON_TOPICS = ("/world/truth", "/team/architecture", "/robot/1/sense", "/robot/1/state",
                         "/robot/1/cmd", "/robot/1/diag", "/world/tick", "/team/command")
 
@@ -151,40 +152,73 @@ def test_every_foxglove_topic_is_present_and_decodes(
     assert len(decoded["/events"]) >= 2
 
 
-def test_scene_has_every_robot_as_a_cylinder_and_the_map_every_second(
+def test_scene_has_every_robot_as_a_disc_with_heading_label_and_trail(
     recorded: Recorded, decoded: dict[str, list[tuple[RecordedMessage, Any]]]
 ) -> None:
     truths = _truth_by_log_time(recorded)
     radius = {r.id: r.radius for r in recorded.scenario.robots}
-    x0, y0, x1, y1 = recorded.scenario.world.bounds
-    per_second = recorded.ticks_per_second
-    map_updates = 0
     for m, update in decoded["/scene"]:
         truth = truths[m.log_time]
         where = {r["id"]: r for r in truth["robots"]}
         entities = {e.id: e for e in update.entities}
+        assert not {"walls", "obstacles", "target"} & set(entities), truth["tick"]  # on /scene/arena
         for rid in ROBOTS:
             entity = entities[f"robot/{rid}"]
+            x, y, phi = where[rid]["x"], where[rid]["y"], where[rid]["phi"]
             assert entity.frame_id == "world"
             assert _ns(entity.timestamp) == m.log_time
             assert len(entity.cylinders) == 1, (truth["tick"], rid)
             body = entity.cylinders[0]
-            assert body.size.x == pytest.approx(2 * radius[rid])
-            assert body.pose.position.x == pytest.approx(where[rid]["x"])
-            assert body.pose.position.y == pytest.approx(where[rid]["y"])
-            assert len(entity.arrows) == 1
-        if truth["tick"] % per_second == 0:
-            map_updates += 1
-            assert {"walls", "obstacles", "target"} <= set(entities), truth["tick"]
-            corners = {(p.x, p.y) for p in entities["walls"].lines[0].points}
-            assert corners == {(x0, y0), (x1, y0), (x1, y1), (x0, y1)}
-            mark = entities["target"].spheres[0].pose.position
-            assert (mark.x, mark.y) == pytest.approx(recorded.scenario.target)
+            # a straight-sided disc of the true radius (scales 0 draw nothing in a viewer)
+            assert (body.bottom_scale, body.top_scale) == (1.0, 1.0)
+            assert body.size.x == body.size.y == pytest.approx(2 * radius[rid])
+            assert body.size.z > 0
+            assert body.pose.position.x == pytest.approx(x)
+            assert body.pose.position.y == pytest.approx(y)
+            # the heading: an arrow from the centre, along phi, reaching past the rim
+            (arrow,) = entity.arrows
+            assert (arrow.pose.position.x, arrow.pose.position.y) == pytest.approx((x, y))
+            assert arrow.pose.orientation.z == pytest.approx(math.sin(phi / 2))
+            assert arrow.pose.orientation.w == pytest.approx(math.cos(phi / 2))
+            assert arrow.shaft_length + arrow.head_length > radius[rid]
+            # the number beside the body, not over it
+            (label,) = entity.texts
+            assert label.text == str(rid)
+            assert math.dist((label.pose.position.x, label.pose.position.y), (x, y)) > radius[rid]
+            # the trail in every message, ending at the pose now
             if truth["tick"] > 0:
-                assert {f"trail/{rid}" for rid in ROBOTS} <= set(entities), truth["tick"]
-        else:
-            assert not {"walls", "obstacles", "target"} & set(entities), truth["tick"]
-    assert map_updates == int(DURATION_S) + 1
+                trail = entities[f"trail/{rid}"].lines[0].points
+                assert len(trail) >= 2
+                assert (trail[-1].x, trail[-1].y) == pytest.approx((x, y))
+        assert "links" in entities
+
+
+def test_the_arena_is_on_its_own_topic_at_the_start_and_every_second(
+    recorded: Recorded, decoded: dict[str, list[tuple[RecordedMessage, Any]]]
+) -> None:
+    start_ns = recorded.topic("/world/truth")[0].log_time
+    world = recorded.scenario.world
+    x0, y0, x1, y1 = world.bounds
+    times = []
+    for m, update in decoded["/scene/arena"]:
+        times.append(m.log_time - start_ns)
+        entities = {e.id: e for e in update.entities}
+        assert set(entities) == {"walls", "obstacles", "target"}
+        corners = {(p.x, p.y) for p in entities["walls"].lines[0].points}
+        assert corners == {(x0, y0), (x1, y0), (x1, y1), (x0, y1)}
+        discs = entities["obstacles"].cylinders
+        assert len(discs) == len(world.circles)
+        for disc, (cx, cy, r) in zip(discs, world.circles, strict=True):
+            assert (disc.bottom_scale, disc.top_scale) == (1.0, 1.0)
+            assert (disc.pose.position.x, disc.pose.position.y) == pytest.approx((cx, cy))
+            assert disc.size.x == pytest.approx(2 * r)
+        mark = entities["target"].spheres[0].pose.position
+        assert (mark.x, mark.y) == pytest.approx(recorded.scenario.target)
+    # at the start (and when the world's map comes), then every second: a seek shows the
+    # latest message of each topic, so one is never more than a second old
+    assert times[0] == 0 and times == sorted(times)
+    assert sorted(set(times)) == [k * 1_000_000_000 for k in range(int(DURATION_S) + 1)]
+    assert len(times) <= int(DURATION_S) + 2
 
 
 def test_tf_has_every_robot_as_a_child_of_world(
@@ -194,7 +228,12 @@ def test_tf_has_every_robot_as_a_child_of_world(
     for m, message in decoded["/tf"]:
         where = {r["id"]: r for r in truths[m.log_time]["robots"]}
         children = {t.child_frame_id: t for t in message.transforms}
-        assert sorted(children) == [f"robot_{rid}" for rid in ROBOTS]
+        assert sorted(children) == ["arena", *[f"robot_{rid}" for rid in ROBOTS], "team_leader"]
+        # the frames cameras follow: the team leader (robot 0 in Fig. 9) and the arena's centre
+        leader, arena = children["team_leader"].translation, children["arena"].translation
+        assert (leader.x, leader.y) == pytest.approx((where[0]["x"], where[0]["y"]))
+        x0, y0, x1, y1 = recorded.scenario.world.bounds
+        assert (arena.x, arena.y) == pytest.approx(((x0 + x1) / 2, (y0 + y1) / 2))
         for rid in ROBOTS:
             transform = children[f"robot_{rid}"]
             assert transform.parent_frame_id == "world"
@@ -264,13 +303,14 @@ def test_architecture_at_the_start_and_at_the_switch(recorded: Recorded) -> None
     assert [m.log_time - start_ns for m in messages] == [0, 20 * 1_000_000_000]
     radius = {r.id: r.radius for r in recorded.scenario.robots}
     for record, phase in zip(records, recorded.scenario.phases[:2], strict=True):
-        expected = [
-            {"id": rel.robot, "radius": radius[rel.robot], "leader": rel.leader, "relation": rel.kind,
-             "d": rel.d, "theta": rel.theta, "side": rel.side}
+        expected = [  # a None is left out of the JSON (viewers take no nullable fields)
+            {k: v for k, v in {"id": rel.robot, "radius": radius[rel.robot], "leader": rel.leader,
+                               "relation": rel.kind, "d": rel.d, "theta": rel.theta,
+                               "side": rel.side}.items() if v is not None}
             for rel in sorted(phase.relations, key=lambda rel: rel.robot)]
         assert record["robots"] == expected
     diamond = {r["id"]: r for r in records[1]["robots"]}
-    assert diamond[0]["leader"] is None and diamond[0]["relation"] is None
+    assert "leader" not in diamond[0] and "relation" not in diamond[0]
     assert all(diamond[rid]["leader"] is not None for rid in (1, 2, 3))
     # the same from the reader
     assert [a.formation for a in read_recording(recorded.path).architectures] == ["line", "diamond"]
@@ -372,14 +412,15 @@ def test_a_malformed_payload_is_a_warning_event_not_a_record(tmp_path: Path) -> 
     recorder.on_message(keys.cmd(2), encode(Cmd(tick=4, robot=2, v=0.1, omega=0.0)))  # ignored
     assert recorder.malformed == 1
     messages = [m for m in iter_messages(path) if isinstance(m, RecordedMessage)]
-    assert [m.topic for m in messages] == ["/team/architecture", "/events", "/events", "/robot/2/cmd"]
-    log_class = _message_class(messages[2].schema)  # type: ignore[arg-type]
-    warning = log_class.FromString(messages[2].data)
+    assert [m.topic for m in messages] == ["/team/architecture", "/scene/arena", "/events", "/events",
+                                           "/robot/2/cmd"]
+    log_class = _message_class(messages[3].schema)  # type: ignore[arg-type]
+    warning = log_class.FromString(messages[3].data)
     assert log_class.DESCRIPTOR.fields_by_name["level"].enum_type.values_by_number[warning.level].name == "WARNING"
     assert warning.message.startswith("malformed message on robot/1/sense")
-    assert messages[3].log_time == 1_000_000_000 + 3 * 50_000_000  # a cmd's time is its tick's
-    assert json.loads(messages[3].data)["tick"] == 3
+    assert messages[4].log_time == 1_000_000_000 + 3 * 50_000_000  # a cmd's time is its tick's
+    assert json.loads(messages[4].data)["tick"] == 3
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary is not None and summary.statistics is not None
-    assert summary.statistics.message_count == 4
+    assert summary.statistics.message_count == 5
