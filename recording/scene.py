@@ -73,12 +73,12 @@ def disc(x: float, y: float, radius: float, height: float, color: Color, phi: fl
 def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> list[SceneEntity]:
     """Walls, obstacles and the target: the ``/scene/arena`` topic."""
     x0, y0, x1, y1 = world.bounds
-    grey = Color(r=0.35, g=0.35, b=0.35, a=1.0)
-    walls = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.05,
+    grey = Color(r=0.25, g=0.25, b=0.25, a=1.0)
+    walls = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=3.0, scale_invariant=True,
                           points=[Point3(x=x, y=y, z=0.0) for x, y in
                                   ((x0, y0), (x1, y0), (x1, y1), (x0, y1))], color=grey)
     circles = [disc(x, y, r, 0.2, grey) for x, y, r in world.circles]
-    polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=0.04,
+    polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=2.0, scale_invariant=True,
                               points=[Point3(x=x, y=y, z=0.0) for x, y in poly], color=grey)
                 for poly in world.polygons]
     target_mark = SpherePrimitive(pose=pose(target[0], target[1], 0.15),
@@ -96,7 +96,8 @@ def robot_entities(
     """Each robot's body, heading arrow, number and sensed IR rays; the leader-to-follower links.
 
     The arrow starts at the centre and ends one radius past the rim, along the heading;
-    the number floats beside the body (up and to the right), never over it.
+    the number floats beside the body (up and to the right, sized in metres like the body),
+    never over it, at any zoom.
     """
     entities = []
     where = {r.id: r for r in truth.robots}
@@ -108,7 +109,7 @@ def robot_entities(
                                shaft_diameter=radius * 0.25, head_length=radius * 0.6,
                                head_diameter=radius * 0.6, color=Color(r=0.1, g=0.1, b=0.1, a=alpha))
         label = TextPrimitive(pose=pose(r.x + 1.6 * radius, r.y + 1.6 * radius, 0.15), billboard=True,
-                              font_size=14.0, scale_invariant=True, text=str(r.id),
+                              font_size=1.2 * radius, text=str(r.id),
                               color=robot_color(r.id, 1.0))
         rays = []
         for zeta, d in zip(ray_angles, ir.get(r.id, ()), strict=False):

@@ -102,11 +102,19 @@ def test_foxglove_layout_is_valid_and_shows_the_run() -> None:
     assert {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"} <= set(layout)
     panels = layout["configById"]
     assert sorted(_leaves(layout["layout"])) == sorted(panels)
-    assert {p.split("!")[0] for p in panels} == {"3D", "Plot", "RosOut"}
-    assert "/scene" in text and "/events" in text
-    three_d = next(v for k, v in panels.items() if k.startswith("3D!"))
-    assert three_d["followTf"] == "world" and "/scene" in three_d["topics"]
+    assert {p.split("!")[0] for p in panels} == {"3D", "Plot", "RosOut", "RawMessages"}
+    three_d = {k: v for k, v in panels.items() if k.startswith("3D!")}
+    # one camera on the team leader (robots readable), one on the arena's centre
+    assert {v["followTf"] for v in three_d.values()} == {"team_leader", "arena"}
+    for view in three_d.values():
+        assert {"/scene", "/scene/arena", "/tf"} <= set(view["topics"])
+        assert view["scene"]["transforms"]["showLabel"] is False  # frame labels hide the bodies
     assert next(v for k, v in panels.items() if k.startswith("RosOut!"))["topicToRender"] == "/events"
-    plotted = {p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]}
-    assert {f"/robot/{i}/diag.phi" for i in (1, 2, 3)} <= plotted
-    assert {f"/robot/{i}/diag.v" for i in range(4)} <= plotted
+    assert next(v for k, v in panels.items() if k.startswith("RawMessages!"))["topicPath"] == "/world/truth"
+    plots = {k: v for k, v in panels.items() if k.startswith("Plot!")}
+    plotted = {p["value"] for v in plots.values() for p in v["paths"]}
+    assert {f"/world/truth.robots[:]{{id=={i}}}.phi" for i in range(4)} <= plotted
+    assert {f"/world/truth.robots[:]{{id=={i}}}.v" for i in range(4)} <= plotted
+    assert {f"/robot/{i}/diag.v_d" for i in range(4)} <= plotted
+    for plot in plots.values():  # legends beside the plot, not over it
+        assert plot["legendDisplay"] == "left" and plot["showLegend"]

@@ -1,0 +1,161 @@
+"""A replay opened in the real viewer (Lichtblick's web build) in headless Chromium, with the
+shipped layout: what a person sees, asserted on the viewer's own text and on pixels.
+
+``../shared/viewer/check.mjs`` serves the app and the file, opens the recording, imports
+foxglove/formations-layout.json, seeks to the middle, screenshots every panel, then plays the
+run from the start (the Log lists what is played past). The screenshots and summary.json stay
+in test-artifacts/viewer-replay/ (or $FORMATIONS_ARTIFACTS/viewer-replay/) for a person to
+look at. Skips, saying why, where the viewer, node, Chromium or playwright-core is absent
+(.ci/run installs the last two).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image
+import numpy as np
+import pytest
+from matplotlib.colors import rgb_to_hsv
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from deploy.runconfig import scenario_params
+from deploy.runner import run_scenario
+from deploy.scenario import load_scenario
+from recording.reader import RecordedMessage, iter_messages
+from recording.scene import PALETTE
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = Path(__file__).parent / "cases" / "viewer-check.toml"
+LAYOUT = REPO / "foxglove" / "formations-layout.json"
+NODE_MODULES = Path(os.environ.get("FORMATIONS_NODE_MODULES", REPO / ".ci" / "node" / "node_modules"))
+CHROMIUM = os.environ.get("FORMATIONS_CHROMIUM", shutil.which("chromium") or "/usr/bin/chromium")
+ARTIFACTS = Path(os.environ.get("FORMATIONS_ARTIFACTS", REPO / "test-artifacts"))
+
+pytestmark = pytest.mark.multiprocess
+
+
+@pytest.fixture(scope="module")
+def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The viewer's summary of the replay, plus the recording's topics and the output folder."""
+    if shutil.which("node") is None:
+        pytest.skip("node is not installed: the browser driver cannot run")
+    if not Path(CHROMIUM).is_file():
+        pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium, as .ci/run does)")
+    if not (NODE_MODULES / "playwright-core").is_dir():
+        pytest.skip(f"no playwright-core in {NODE_MODULES} (.ci/run installs it from npm)")
+    work = tmp_path_factory.mktemp("viewer")
+    shutil.copy(viewer_dir / "check.mjs", work / "check.mjs")
+    (work / "node_modules").symlink_to(NODE_MODULES)
+    scenario = load_scenario(SCENARIO)
+    mcap = work / "viewer-check.mcap"
+    run_scenario(scenario, scenario_params(scenario), out=mcap, mode="inprocess")
+    out = ARTIFACTS / "viewer-replay"
+    shutil.rmtree(out, ignore_errors=True)
+    started = time.monotonic()
+    done = subprocess.run(
+        ["node", str(work / "check.mjs"), "--app", str(viewer_dir / "lichtblick-web"), "--mcap", str(mcap),
+         "--layout", str(LAYOUT), "--out", str(out), "--seek", "0.5", "--raw-topic", "",
+         "--follow", "team_leader", "--play-speed", "3", "--chromium", CHROMIUM, "--timeout", "420"],
+        capture_output=True, text=True, timeout=480, check=False)
+    summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    summary["_exit"], summary["_log"] = done.returncode, done.stdout[-3000:] + done.stderr[-3000:]
+    summary["_seconds"] = time.monotonic() - started
+    summary["_out"] = out
+    summary["_topics"] = sorted({m.topic for m in iter_messages(mcap) if isinstance(m, RecordedMessage)})
+    summary["_circles"] = len(scenario.world.circles)
+    summary["_robots"] = [r.id for r in scenario.robots]
+    print(f"the browser check took {summary['_seconds']:.0f} s; screenshots in {out}")
+    return summary
+
+
+def _image(replay: dict[str, Any], name: str) -> NDArray[np.int_]:
+    path = replay["_out"] / f"{name}.png"
+    assert path.is_file(), f"no screenshot {path}: {replay['problemsFound']}"
+    return np.rint(matplotlib.image.imread(path)[..., :3] * 255).astype(int)
+
+
+def _robot_rgb(robot: int) -> NDArray[np.int_]:
+    return np.rint(np.array(PALETTE[robot % len(PALETTE)]) * 255).astype(int)
+
+
+def _near(image: NDArray[np.int_], rgb: NDArray[np.int_], tolerance: float) -> NDArray[np.bool_]:
+    return np.asarray(np.linalg.norm(image - rgb, axis=-1) < tolerance)
+
+
+def _of_hue(image: NDArray[np.int_], robot: int) -> NDArray[np.bool_]:
+    """Pixels of the robot's hue, light or dark (plots draw antialiased lines and dark points)."""
+    hsv = rgb_to_hsv(image / 255.0)
+    hue = rgb_to_hsv(np.array(PALETTE[robot % len(PALETTE)]))[0]
+    off = np.abs((hsv[..., 0] - hue + 0.5) % 1.0 - 0.5)
+    return np.asarray((hsv[..., 1] > 0.4) & (hsv[..., 2] > 0.15) & (off < 0.04))
+
+
+def _blobs(mask: NDArray[np.bool_], min_px: int) -> list[int]:
+    """The sizes of the connected regions of ``mask`` of at least ``min_px`` pixels."""
+    labels, count = ndimage.label(mask)
+    sizes = np.bincount(labels.ravel())[1:]
+    return [int(s) for s in sizes if s >= min_px]
+
+
+def test_the_recording_and_layout_open_with_no_problems(replay: dict[str, Any]) -> None:
+    assert replay["_exit"] == 0 and replay["ok"], replay.get("fatal") or replay["_log"]
+    assert replay["pageErrors"] == [], replay["pageErrors"]
+    assert replay["problemsTab"] == [], replay["problemsTab"]
+    # the one screenshot taken while the app is busy playing may time out on a loaded machine
+    problems = [p for p in replay["problemsFound"] if "C-3D-midplay" not in p]
+    assert problems == [], problems
+
+
+def test_the_topics_tab_lists_every_channel(replay: dict[str, Any]) -> None:
+    assert sorted(set(replay["topicsTab"])) == replay["_topics"]
+    assert {"/world/truth", "/scene", "/scene/arena", "/tf", "/events", "/robot/3/diag"} <= set(
+        replay["_topics"])
+
+
+@pytest.mark.parametrize("plot", ["heading", "speed", "desired"])
+def test_each_plot_draws_every_robots_line(replay: dict[str, Any], plot: str) -> None:
+    image = _image(replay, f"A-Plot_{plot}")
+    config = json.loads(LAYOUT.read_text())["configById"][f"Plot!{plot}"]
+    legend = config["sidebarDimension"] + 20  # the legend on the left: a swatch per robot
+    for robot in replay["_robots"]:
+        drawn = int(_of_hue(image[:, legend:], robot).sum())
+        assert drawn > 150, f"plot {plot}: {drawn} px of robot {robot}'s colour"
+    for robot in replay["_robots"]:  # the legend names every robot, readable
+        assert f"robot {robot}" in replay["panels"][f"A:Plot!{plot}"]
+
+
+def test_after_a_seek_the_3d_panel_shows_one_disc_per_robot_in_its_colour(replay: dict[str, Any]) -> None:
+    image = _image(replay, "A-3D_leader")
+    for robot in replay["_robots"]:
+        discs = _blobs(_near(image, _robot_rgb(robot), 60), 150)
+        assert len(discs) == 1, f"robot {robot}: regions of its colour {discs} (one disc expected)"
+
+
+def test_after_a_seek_the_arena_shows_the_walls_and_every_obstacle(replay: dict[str, Any]) -> None:
+    image = _image(replay, "A-3D_arena")
+    grey = (np.ptp(image, axis=-1) <= 6) & (image[..., 0] >= 50) & (image[..., 0] <= 85)
+    labels, count = ndimage.label(grey)
+    sizes = np.bincount(labels.ravel())[1:]
+    walls = int(np.argmax(sizes)) + 1
+    rows, cols = np.nonzero(labels == walls)
+    # the walls: one closed outline, wider than high as the arena (15 m x 8 m), hollow
+    width, height = cols.max() - cols.min(), rows.max() - rows.min()
+    assert width > 60 and 1.4 < width / height < 2.4, (width, height)
+    assert sizes[walls - 1] < 0.2 * width * height
+    inside = [s for k, s in enumerate(sizes, 1) if k != walls and s >= 8]
+    assert len(inside) == replay["_circles"], f"obstacle regions {inside}"
+
+
+def test_the_log_shows_the_formation_switches(replay: dict[str, Any]) -> None:
+    text = replay["panels"]["C:RosOut!events"]
+    assert "formation switch to diamond" in text and "formation switch to column" in text, text
+    played = " ".join(replay.get("logLinesSeenWhilePlaying", []))
+    assert "formation switch to diamond" in played
