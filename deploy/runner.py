@@ -27,12 +27,14 @@ from deploy.scenario import Scenario
 from deploy.summary import summarize
 from protocol.bus import InProcessBus
 from protocol.keys import Keys
+from recording.paths import claim
 from recording.recorder import Recorder
 
 RUNS_DIR = Path("runs")
 
 
 def default_out(scenario: Scenario) -> Path:
+    """runs/<scenario>-<time>.mcap (``claim`` adds a suffix if a run of the same second has it)."""
     return RUNS_DIR / f"{scenario.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}.mcap"
 
 
@@ -104,8 +106,9 @@ def run_scenario(
     config = run_config(scenario, run, params, run_metadata(scenario, mode, paper_literal))
     recorder: Recorder | None = None
     if record:
-        out = out or default_out(scenario)
-        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port)
+        out = claim(out or default_out(scenario), suffix_if_taken=out is None)
+        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port,
+                            claimed=True)
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:

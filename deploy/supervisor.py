@@ -36,6 +36,7 @@ from protocol.keys import Keys
 from protocol.messages import Control, Event, WorldTick
 from protocol.transport import free_tcp_endpoint, zenoh_config
 from protocol.zenoh_bus import ZenohBus
+from recording.paths import claim
 
 PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
@@ -244,7 +245,7 @@ class Supervisor:
     def start(self) -> None:
         base = ["--run", self.run]
         self._spawn("recorder", "recording.process",
-                    [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
+                    [*base, "--out", str(self.out), "--claimed", "--start-ns", str(time.time_ns()),
                      *(RECORDER_IDLE if self.mode == "lockstep" else ())])
         if self.topology != "peer":  # (a peer goes live only once linked to all the others)
             self._wait_alive({"recorder"}, START_TIMEOUT_S)
@@ -375,8 +376,7 @@ def run_distributed(
     ``netns_loss``: run every process in its own network namespace, with that
     packet loss on every namespace's outgoing link (deploy/netns.py).
     """
-    out = out or default_out(scenario)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = claim(out or default_out(scenario), suffix_if_taken=out is None)
     with ExitStack() as stack:
         testbed = None
         if netns_loss is not None:

@@ -21,6 +21,7 @@ from protocol.keys import Keys
 from protocol.messages import Control, RunConfig
 from protocol.transport import add_transport_arguments, config_from_args, mesh_peers, stop_on_signals
 from protocol.zenoh_bus import ZenohBus
+from recording.reader import RecordingError
 from recording.recorder import Recorder
 
 log = logging.getLogger("recorder")
@@ -38,6 +39,9 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formations record", description=__doc__)
     p.add_argument("--run", required=True, help="the run's name")
     p.add_argument("--out", type=Path, required=True, metavar="RUN.mcap", help="the file to write")
+    p.add_argument("--claimed", action="store_true",
+                   help="--out exists, created empty for this run (by the supervisor); without it "
+                        "the recorder creates --out itself and refuses a file that exists")
     p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
     p.add_argument("--live", type=int, metavar="PORT",
                    help="also serve /scene, /tf and /events live to Foxglove on ws://127.0.0.1:PORT")
@@ -66,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
         recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns(),
-                            live_port=args.live)
+                            live_port=args.live, claimed=args.claimed)
 
         end: list[int] = []  # the world's last tick, once its end is heard
         drained = threading.Event()
@@ -94,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"recorder: the world's last truth (tick {end[0]}) did not come within "
                   f"{DRAIN_S:.0f} s of its end", file=sys.stderr)
         time.sleep(GRACE_S)
-    except (TimeoutError, CodecError, OSError) as error:
+    except (TimeoutError, CodecError, OSError, RecordingError) as error:
         print(f"recorder: {error}", file=sys.stderr)
         return 1
     finally:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from collections import deque
 from collections.abc import Iterable
@@ -36,6 +37,7 @@ from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
 from protocol.messages import Cmd, Event, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
 from recording import scene, schemas
+from recording.reader import RecordingError
 from recording.records import (
     ArchitectureRecord,
     TruthRecord,
@@ -55,6 +57,24 @@ TRAIL_S = 30.0
 def json_schema(kind: Any) -> bytes:
     """The channel schema of ``kind``: viewer-parsable (recording/schemas.py)."""
     return json.dumps(schemas.viewer_schema(kind)).encode()
+
+
+def open_exclusive(path: Path, claimed: bool) -> IO[bytes]:
+    """The file to write: created here (a file that exists is an error), or ``claimed`` (created
+    empty by recording.paths.claim, as the runner and the supervisor do)."""
+    try:
+        if claimed:
+            stream = open(path, "r+b")  # noqa: SIM115 - closed in Recorder.close()
+            if os.fstat(stream.fileno()).st_size:
+                stream.close()
+                raise RecordingError(f"{path} is not empty: a recording is claimed as an empty file")
+            return stream
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return open(path, "xb")  # noqa: SIM115 - closed in Recorder.close()
+    except FileExistsError:
+        raise RecordingError(f"{path} exists: give a new file name, or remove the file") from None
+    except OSError as error:
+        raise RecordingError(f"cannot write the recording {path}: {error.strerror}") from None
 
 
 def package_versions() -> dict[str, str]:
@@ -77,13 +97,12 @@ class Recorder:
     def __init__(
         self, path: str | Path, keys: Keys, config: RunConfig, *,
         faults: dict[str, str] | None = None, start_ns: int | None = None,
-        live_port: int | None = None,
+        live_port: int | None = None, claimed: bool = False,
     ) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.keys, self.config = keys, config
         self.start_ns = time.time_ns() if start_ns is None else start_ns
-        self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._stream: IO[bytes] = open_exclusive(self.path, claimed)
         self.writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library="attractor-formations")
         self._schemas: dict[str, int] = {}
