@@ -303,9 +303,12 @@ class Recorder:
 
 
 class LiveView:
-    """The recorder's Foxglove channels served live (foxglove-sdk's WebSocket server).
+    """The recorder's Foxglove channels served live, on two endpoints.
 
-    Open Foxglove, "Open connection", ``ws://127.0.0.1:<port>``.
+    ``ws://127.0.0.1:<port>``: foxglove-sdk's server (subprotocol ``foxglove.sdk.v1``,
+    the current Foxglove app). ``ws://127.0.0.1:<port + 1>``: PyPI's foxglove-websocket
+    (subprotocol ``foxglove.websocket.v1``, which Lichtblick speaks), run on its own
+    asyncio loop in a daemon thread.
     """
 
     def __init__(self, port: int) -> None:
@@ -318,14 +321,66 @@ class LiveView:
             "/scene": SceneUpdateChannel("/scene"), "/scene/arena": SceneUpdateChannel("/scene/arena"),
             "/tf": FrameTransformsChannel("/tf"),
             "/events": LogChannel("/events")}
+        self.websocket_v1 = WebsocketV1(port + 1, {
+            "/scene": SceneUpdate, "/scene/arena": SceneUpdate, "/tf": FrameTransforms, "/events": Log})
 
     def log(self, topic: str, message: Any, log_time_ns: int) -> None:
         channel = self.channels.get(topic)
         if channel is not None:
             channel.log(message, log_time=log_time_ns)
+            self.websocket_v1.send(topic, message.encode(), log_time_ns)
 
     def close(self) -> None:
         for channel in self.channels.values():
             channel.close()
         self.server.stop()
+        self.websocket_v1.close()
 
+
+class WebsocketV1:
+    """A ``foxglove.websocket.v1`` server (foxglove-websocket) of protobuf channels."""
+
+    def __init__(self, port: int, kinds: dict[str, Any]) -> None:
+        import asyncio
+        import base64
+        import threading
+
+        from foxglove_websocket.server import FoxgloveServer
+
+        self.loop = asyncio.new_event_loop()
+        self.ids: dict[str, Any] = {}
+        ready = threading.Event()
+
+        async def serve() -> None:
+            self.server = FoxgloveServer("127.0.0.1", port, "attractor-formations",
+                                         logger=logging.getLogger("live"))
+            self.server.start()
+            await self.server.wait_opened()
+            for topic, kind in kinds.items():
+                schema = kind.get_schema()
+                self.ids[topic] = await self.server.add_channel({
+                    "topic": topic, "encoding": "protobuf", "schemaName": schema.name,
+                    "schema": base64.b64encode(bytes(schema.data)).decode(), "schemaEncoding": "protobuf"})
+            ready.set()
+
+        self.thread = threading.Thread(target=self.loop.run_forever, name="live-websocket-v1", daemon=True)
+        self.thread.start()
+        asyncio.run_coroutine_threadsafe(serve(), self.loop)
+        if not ready.wait(10):
+            raise OSError(f"the foxglove.websocket.v1 server did not start on port {port}")
+
+    def send(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        import asyncio
+
+        asyncio.run_coroutine_threadsafe(self.server.send_message(self.ids[topic], log_time_ns, data), self.loop)
+
+    def close(self) -> None:
+        import asyncio
+
+        async def stop() -> None:
+            self.server.close()
+            await self.server.wait_closed()
+
+        asyncio.run_coroutine_threadsafe(stop(), self.loop).result(timeout=10)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(timeout=10)
