@@ -120,8 +120,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="where to record (default: runs/<scenario>-<time>.mcap)")
     run.add_argument("--no-record", action="store_true", help="--mode inprocess: measure only, write no MCAP")
     run.add_argument("--live", nargs="?", type=int, const=8765, metavar="PORT",
-                     help="serve the Foxglove channels live on ws://127.0.0.1:PORT (default 8765) "
-                          "while the run goes; best with --mode realtime")
+                     help="serve the Foxglove channels live while the run goes: ws://127.0.0.1:PORT "
+                          "(default 8765) for Foxglove, PORT+1 for Lichtblick (foxglove.websocket.v1); "
+                          "best with --mode realtime")
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
     faults = run.add_argument_group(

@@ -44,7 +44,8 @@ def parser() -> argparse.ArgumentParser:
                         "the recorder creates --out itself and refuses a file that exists")
     p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
     p.add_argument("--live", type=int, metavar="PORT",
-                   help="also serve /scene, /tf and /events live to Foxglove on ws://127.0.0.1:PORT")
+                   help="also serve /scene, /scene/arena, /tf and /events live on ws://127.0.0.1:PORT "
+                        "(Foxglove) and PORT+1 (Lichtblick)")
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower this process's CPU priority by N (os.nice): the recorder is off the "
                         "critical path")
