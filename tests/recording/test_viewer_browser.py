@@ -14,7 +14,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -42,9 +44,8 @@ ARTIFACTS = Path(os.environ.get("FORMATIONS_ARTIFACTS", REPO / "test-artifacts")
 pytestmark = pytest.mark.multiprocess
 
 
-@pytest.fixture(scope="module")
-def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The viewer's summary of the replay, plus the recording's topics and the output folder."""
+def _driver_dir(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder with the browser drivers and playwright-core beside them (skips if absent)."""
     if shutil.which("node") is None:
         pytest.skip("node is not installed: the browser driver cannot run")
     if not Path(CHROMIUM).is_file():
@@ -53,7 +54,15 @@ def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[s
         pytest.skip(f"no playwright-core in {NODE_MODULES} (.ci/run installs it from npm)")
     work = tmp_path_factory.mktemp("viewer")
     shutil.copy(viewer_dir / "check.mjs", work / "check.mjs")
+    shutil.copy(Path(__file__).parent / "live_check.mjs", work / "live_check.mjs")
     (work / "node_modules").symlink_to(NODE_MODULES)
+    return work
+
+
+@pytest.fixture(scope="module")
+def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The viewer's summary of the replay, plus the recording's topics and the output folder."""
+    work = _driver_dir(viewer_dir, tmp_path_factory)
     scenario = load_scenario(SCENARIO)
     mcap = work / "viewer-check.mcap"
     run_scenario(scenario, scenario_params(scenario), out=mcap, mode="inprocess")
@@ -78,7 +87,7 @@ def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[s
 
 def _image(replay: dict[str, Any], name: str) -> NDArray[np.int_]:
     path = replay["_out"] / f"{name}.png"
-    assert path.is_file(), f"no screenshot {path}: {replay['problemsFound']}"
+    assert path.is_file(), f"no screenshot {path}: {replay.get('problemsFound', replay.get('fatal'))}"
     return np.rint(matplotlib.image.imread(path)[..., :3] * 255).astype(int)
 
 
@@ -140,7 +149,10 @@ def test_after_a_seek_the_3d_panel_shows_one_disc_per_robot_in_its_colour(replay
 
 
 def test_after_a_seek_the_arena_shows_the_walls_and_every_obstacle(replay: dict[str, Any]) -> None:
-    image = _image(replay, "A-3D_arena")
+    _assert_walls_and_obstacles(_image(replay, "A-3D_arena"), replay["_circles"])
+
+
+def _assert_walls_and_obstacles(image: NDArray[np.int_], circles: int) -> None:
     grey = (np.ptp(image, axis=-1) <= 6) & (image[..., 0] >= 50) & (image[..., 0] <= 85)
     labels, count = ndimage.label(grey)
     sizes = np.bincount(labels.ravel())[1:]
@@ -151,7 +163,7 @@ def test_after_a_seek_the_arena_shows_the_walls_and_every_obstacle(replay: dict[
     assert width > 60 and 1.4 < width / height < 2.4, (width, height)
     assert sizes[walls - 1] < 0.2 * width * height
     inside = [s for k, s in enumerate(sizes, 1) if k != walls and s >= 8]
-    assert len(inside) == replay["_circles"], f"obstacle regions {inside}"
+    assert len(inside) == circles, f"obstacle regions {inside}"
 
 
 def test_the_log_shows_the_formation_switches(replay: dict[str, Any]) -> None:
@@ -159,3 +171,89 @@ def test_the_log_shows_the_formation_switches(replay: dict[str, Any]) -> None:
     assert "formation switch to diamond" in text and "formation switch to column" in text, text
     played = " ".join(replay.get("logLinesSeenWhilePlaying", []))
     assert "formation switch to diamond" in played
+
+
+# --- the live view, during a realtime run ----------------------------------------------
+
+
+def _two_free_ports() -> int:
+    """A port P with P and P + 1 free on 127.0.0.1 (the live view's two endpoints)."""
+    for _ in range(50):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = int(probe.getsockname()[1])
+        try:
+            for candidate in (port, port + 1):
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", candidate))
+        except OSError:
+            continue
+        return port
+    raise OSError("no two adjacent free ports on 127.0.0.1")
+
+
+def _wait_listening(port: int, run: subprocess.Popen[str], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert run.poll() is None, f"the run ended early (exit {run.returncode})"
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError(f"nothing listens on port {port} after {timeout_s:.0f} s")
+
+
+@pytest.fixture(scope="module")
+def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Lichtblick connected to ``--live``'s foxglove.websocket.v1 endpoint during a realtime run."""
+    work = _driver_dir(viewer_dir, tmp_path_factory)
+    port = _two_free_ports()
+    out = ARTIFACTS / "viewer-live"
+    shutil.rmtree(out, ignore_errors=True)
+    run = subprocess.Popen(
+        # at 0.4 x: the column switch (18 s) comes ~50 s after the start, when the
+        # browser (15-25 s to load and subscribe on a loaded machine) is there to see it
+        [sys.executable, "-m", "deploy.cli", "run", str(SCENARIO), "--mode", "realtime", "--speed", "0.4",
+         "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_listening(port + 1, run, 60)
+        done = subprocess.run(
+            ["node", str(work / "live_check.mjs"), "--app", str(viewer_dir / "lichtblick-web"),
+             "--ws", f"ws://127.0.0.1:{port + 1}", "--layout", str(LAYOUT), "--out", str(out),
+             "--until", "formation switch to column", "--timeout", "75", "--chromium", CHROMIUM],
+            capture_output=True, text=True, timeout=240, check=False)
+        code = run.wait(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.terminate()
+            run.wait(timeout=30)
+    summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    summary["_exit"], summary["_log"] = done.returncode, done.stdout[-3000:] + done.stderr[-3000:]
+    summary["_run_exit"] = code
+    summary["_out"] = out
+    summary["_robots"] = [r.id for r in load_scenario(SCENARIO).robots]
+    summary["_circles"] = len(load_scenario(SCENARIO).world.circles)
+    return summary
+
+
+def test_live_the_viewer_connects_with_no_problems_and_lists_the_live_channels(live: dict[str, Any]) -> None:
+    assert live["_exit"] == 0 and live["ok"], live.get("fatal") or live["_log"]
+    assert live["_run_exit"] == 0
+    assert live["pageErrors"] == [], live["pageErrors"]
+    assert live["problemsTab"] == [], live["problemsTab"]
+    assert sorted(set(live["topicsTab"])) == ["/events", "/scene", "/scene/arena", "/tf"]
+
+
+def test_live_the_3d_panels_show_every_robot_the_walls_and_obstacles(live: dict[str, Any]) -> None:
+    image = _image(live, "live-3D_leader")
+    for robot in live["_robots"]:
+        discs = _blobs(_near(image, _robot_rgb(robot), 60), 150)
+        assert len(discs) == 1, f"robot {robot}: regions of its colour {discs} (one disc expected)"
+    _assert_walls_and_obstacles(_image(live, "live-3D_arena"), live["_circles"])
+
+
+def test_live_the_log_shows_the_formation_switch(live: dict[str, Any]) -> None:
+    assert live["logSeenUntil"], live["panels"].get("RosOut!events")
+    assert "formation switch to column" in live["panels"]["RosOut!events"]
