@@ -27,7 +27,6 @@ from foxglove.messages import (
     Quaternion,
     SceneEntity,
     SceneUpdate,
-    SpherePrimitive,
     TextPrimitive,
     Timestamp,
     Vector3,
@@ -38,6 +37,7 @@ from protocol.messages import Relation, Truth, WorldMap
 FRAME = "world"
 LEADER_FRAME = "team_leader"
 ARENA_FRAME = "arena"
+TARGET_RADIUS_M = 0.25
 PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
 
@@ -81,12 +81,11 @@ def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> lis
     polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=2.0, scale_invariant=True,
                               points=[Point3(x=x, y=y, z=0.0) for x, y in poly], color=grey)
                 for poly in world.polygons]
-    target_mark = SpherePrimitive(pose=pose(target[0], target[1], 0.15),
-                                  size=Vector3(x=0.3, y=0.3, z=0.3),
-                                  color=Color(r=0.9, g=0.1, b=0.1, a=1.0))
+    # a flat gold disc on the ground (no robot has the colour): the bodies stand over it
+    target_mark = disc(target[0], target[1], TARGET_RADIUS_M, 0.02, Color(r=1.0, g=0.8, b=0.0, a=1.0))
     return [_entity(t_ns, "walls", lines=[walls, *polygons]),
             _entity(t_ns, "obstacles", cylinders=circles),
-            _entity(t_ns, "target", spheres=[target_mark])]
+            _entity(t_ns, "target", cylinders=[target_mark])]
 
 
 def robot_entities(

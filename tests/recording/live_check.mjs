@@ -1,5 +1,6 @@
 // Opens a live run in Lichtblick's web build (headless Chromium) the way a user does:
-// ?ds=foxglove-websocket&ds.url=WS, imports a layout (Layouts > Import from file…, the OS
+// ?ds=foxglove-websocket&ds.url=WS (the viewer retries until the server is up, so the
+// caller may start the run once this prints "layout imported"), imports a layout (Layouts > Import from file…, the OS
 // file dialog stood in for by a stub), waits until the Log panel shows --until (or
 // --timeout s), then reads the Problems and Topics tabs and screenshots the page and
 // every panel. Writes summary.json in --out.
@@ -15,8 +16,8 @@ import { chromium } from "playwright-core";
 const a = { chromium: "/usr/bin/chromium", timeout: 90, until: "" };
 for (let i = 2; i < process.argv.length; i += 2) a[process.argv[i].replace(/^--/, "")] = process.argv[i + 1];
 await fsp.mkdir(a.out, { recursive: true });
-const summary = { ok: false, steps: [], pageErrors: [], panels: {}, problemsTab: [], topicsTab: [], logSeenUntil: false };
-const watchdog = setTimeout(() => { console.error("watchdog"); process.exit(2); }, (Number(a.timeout) + 60) * 1000);
+const summary = { ok: false, steps: [], problemsFound: [], pageErrors: [], panels: {}, problemsTab: [], topicsTab: [], logSeenUntil: false };
+const watchdog = setTimeout(() => { console.error("watchdog"); process.exit(2); }, (Number(a.timeout) + 300) * 1000);
 
 const MIME = { ".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".json": "application/json", ".wasm": "application/wasm", ".svg": "image/svg+xml", ".png": "image/png", ".woff2": "font/woff2", ".ttf": "font/ttf" };
 const server = http.createServer(async (req, res) => {
@@ -65,24 +66,24 @@ try {
   step(`log ${summary.logSeenUntil ? "shows" : "does not show"} "${a.until}" after ${Math.round((Date.now() - t0) / 1000)} s`);
   for (const [i, id] of (await panelIdList()).entries()) summary.panels[id] = (await panels.nth(i).innerText().catch(() => "")).slice(0, 4000);
   const panelLines = new Set(Object.values(summary.panels).flatMap((t) => t.split("\n")));
-  const sidebar = async () => (await page.locator("body").innerText()).split("\n").map((l) => l.trim()).filter((l) => l && !panelLines.has(l));
+  const sidebar = async () => (await page.locator("body").innerText()).split("\n").map((l) => l.trim()).filter((l) => l && !panelLines.has(l) && !l.startsWith("["));  // "[ INFO]...": a log line that came since
   await page.getByRole("tab", { name: /Problems/ }).first().click();
   await page.waitForTimeout(1000);
-  await page.screenshot({ path: path.join(a.out, "live-problems-tab.png") });
   summary.problemsTab = (await sidebar()).filter((l) => /error|expected|unsupported|missing|channel|schema|failed|connection|lost/i.test(l));
+  await page.screenshot({ path: path.join(a.out, "live-problems-tab.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`problems tab: ${e}`));
   await page.getByRole("tab", { name: /Topics/ }).first().click();
   await page.waitForTimeout(1000);
-  await page.screenshot({ path: path.join(a.out, "live-topics-tab.png") });
   summary.topicsTab = (await sidebar()).filter((l) => /^\/[A-Za-z]/.test(l));
+  await page.screenshot({ path: path.join(a.out, "live-topics-tab.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`topics tab: ${e}`));
   await page.getByText("Panel", { exact: true }).first().click().catch(() => {});
   await page.waitForTimeout(1500);
-  await page.screenshot({ path: path.join(a.out, "live-full.png") });
+  await page.screenshot({ path: path.join(a.out, "live-full.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`live-full: ${e}`));
   const n = await panels.count();
   for (let i = 0; i < n; i++) {
     const c = panels.nth(i);
     const id = ((await c.getAttribute("data-testid")) ?? "").replace("panel-mouseenter-container", "").trim();
     summary.panels[id] = (await c.innerText().catch(() => "")).slice(0, 4000);
-    await c.screenshot({ path: path.join(a.out, `live-${id.replace(/[^A-Za-z0-9_-]+/g, "_")}.png`), timeout: 15000 }).catch(() => {});
+    await c.screenshot({ path: path.join(a.out, `live-${id.replace(/[^A-Za-z0-9_-]+/g, "_")}.png`), timeout: 90000 }).catch((e) => summary.problemsFound.push(`${id}: ${e}`));
   }
   summary.ok = true;
 } catch (e) {

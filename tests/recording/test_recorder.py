@@ -212,8 +212,9 @@ def test_the_arena_is_on_its_own_topic_at_the_start_and_every_second(
             assert (disc.bottom_scale, disc.top_scale) == (1.0, 1.0)
             assert (disc.pose.position.x, disc.pose.position.y) == pytest.approx((cx, cy))
             assert disc.size.x == pytest.approx(2 * r)
-        mark = entities["target"].spheres[0].pose.position
-        assert (mark.x, mark.y) == pytest.approx(recorded.scenario.target)
+        (mark,) = entities["target"].cylinders  # flat, under the bodies (0.1 m tall)
+        assert (mark.pose.position.x, mark.pose.position.y) == pytest.approx(recorded.scenario.target)
+        assert mark.pose.position.z + mark.size.z / 2 < 0.1 and (mark.bottom_scale, mark.top_scale) == (1, 1)
     # at the start (and when the world's map comes), then every second: a seek shows the
     # latest message of each topic, so one is never more than a second old
     assert times[0] == 0 and times == sorted(times)

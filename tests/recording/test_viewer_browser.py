@@ -192,18 +192,6 @@ def _two_free_ports() -> int:
     raise OSError("no two adjacent free ports on 127.0.0.1")
 
 
-def _wait_listening(port: int, run: subprocess.Popen[str], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        assert run.poll() is None, f"the run ended early (exit {run.returncode})"
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            return
-        except OSError:
-            time.sleep(0.2)
-    raise AssertionError(f"nothing listens on port {port} after {timeout_s:.0f} s")
-
-
 @pytest.fixture(scope="module")
 def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """Lichtblick connected to ``--live``'s foxglove.websocket.v1 endpoint during a realtime run."""
@@ -211,26 +199,38 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     port = _two_free_ports()
     out = ARTIFACTS / "viewer-live"
     shutil.rmtree(out, ignore_errors=True)
-    run = subprocess.Popen(
-        # at 0.4 x: the column switch (18 s) comes ~50 s after the start, when the
-        # browser (15-25 s to load and subscribe on a loaded machine) is there to see it
-        [sys.executable, "-m", "deploy.cli", "run", str(SCENARIO), "--mode", "realtime", "--speed", "0.4",
-         "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
-        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    started = time.monotonic()
+    # the viewer first: it retries the connection until the run's recorder serves it,
+    # so it is subscribed before the run's first tick, whatever the machine's load
+    viewer = subprocess.Popen(
+        ["node", str(work / "live_check.mjs"), "--app", str(viewer_dir / "lichtblick-web"),
+         "--ws", f"ws://127.0.0.1:{port + 1}", "--layout", str(LAYOUT), "--out", str(out),
+         "--until", "formation switch to column", "--timeout", "150", "--chromium", CHROMIUM],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run: subprocess.Popen[str] | None = None
+    lines: list[str] = []
     try:
-        _wait_listening(port + 1, run, 60)
-        done = subprocess.run(
-            ["node", str(work / "live_check.mjs"), "--app", str(viewer_dir / "lichtblick-web"),
-             "--ws", f"ws://127.0.0.1:{port + 1}", "--layout", str(LAYOUT), "--out", str(out),
-             "--until", "formation switch to column", "--timeout", "75", "--chromium", CHROMIUM],
-            capture_output=True, text=True, timeout=240, check=False)
+        assert viewer.stdout is not None
+        for line in viewer.stdout:  # bounded by the driver's own watchdog
+            lines.append(line)
+            if "layout imported" in line:
+                break
+        assert "layout imported" in "".join(lines), f"the viewer did not start: {''.join(lines)[-3000:]}"
+        run = subprocess.Popen(
+            [sys.executable, "-m", "deploy.cli", "run", str(SCENARIO), "--mode", "realtime",
+             "--duration", "60", "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines += viewer.stdout.readlines()
+        viewer_code = viewer.wait(timeout=400)
         code = run.wait(timeout=120)
     finally:
-        if run.poll() is None:
-            run.terminate()
-            run.wait(timeout=30)
+        for process in (viewer, run):
+            if process is not None and process.poll() is None:
+                process.terminate()
+                process.wait(timeout=30)
     summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
-    summary["_exit"], summary["_log"] = done.returncode, done.stdout[-3000:] + done.stderr[-3000:]
+    summary["_exit"], summary["_log"] = viewer_code, "".join(lines)[-3000:]
+    print(f"the live check took {time.monotonic() - started:.0f} s; screenshots in {out}")
     summary["_run_exit"] = code
     summary["_out"] = out
     summary["_robots"] = [r.id for r in load_scenario(SCENARIO).robots]
@@ -254,6 +254,7 @@ def test_live_the_3d_panels_show_every_robot_the_walls_and_obstacles(live: dict[
     _assert_walls_and_obstacles(_image(live, "live-3D_arena"), live["_circles"])
 
 
-def test_live_the_log_shows_the_formation_switch(live: dict[str, Any]) -> None:
+def test_live_the_log_shows_the_formation_switches(live: dict[str, Any]) -> None:
     assert live["logSeenUntil"], live["panels"].get("RosOut!events")
-    assert "formation switch to column" in live["panels"]["RosOut!events"]
+    text = live["panels"]["RosOut!events"]
+    assert "formation switch to diamond" in text and "formation switch to column" in text, text
