@@ -64,6 +64,8 @@ try {
     if (a.until && (await log.innerText().catch(() => "")).includes(a.until)) { summary.logSeenUntil = true; break; }
   }
   step(`log ${summary.logSeenUntil ? "shows" : "does not show"} "${a.until}" after ${Math.round((Date.now() - t0) / 1000)} s`);
+  await page.waitForTimeout(1500);
+  await page.screenshot({ path: path.join(a.out, "live-full.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`live-full: ${e}`));
   for (const [i, id] of (await panelIdList()).entries()) summary.panels[id] = (await panels.nth(i).innerText().catch(() => "")).slice(0, 4000);
   const panelLines = new Set(Object.values(summary.panels).flatMap((t) => t.split("\n")));
   const sidebar = async () => (await page.locator("body").innerText()).split("\n").map((l) => l.trim()).filter((l) => l && !panelLines.has(l) && !l.startsWith("["));  // "[ INFO]...": a log line that came since
@@ -76,8 +78,6 @@ try {
   summary.topicsTab = (await sidebar()).filter((l) => /^\/[A-Za-z]/.test(l));
   await page.screenshot({ path: path.join(a.out, "live-topics-tab.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`topics tab: ${e}`));
   await page.getByText("Panel", { exact: true }).first().click().catch(() => {});
-  await page.waitForTimeout(1500);
-  await page.screenshot({ path: path.join(a.out, "live-full.png"), timeout: 90000 }).catch((e) => summary.problemsFound.push(`live-full: ${e}`));
   const n = await panels.count();
   for (let i = 0; i < n; i++) {
     const c = panels.nth(i);

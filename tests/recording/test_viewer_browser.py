@@ -31,7 +31,7 @@ from scipy import ndimage
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario
-from recording.reader import RecordedMessage, iter_messages
+from recording.reader import RecordedMessage, iter_messages, read_recording
 from recording.scene import PALETTE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -218,11 +218,15 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
         assert "layout imported" in "".join(lines), f"the viewer did not start: {''.join(lines)[-3000:]}"
         run = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "run", str(SCENARIO), "--mode", "realtime",
-             "--duration", "60", "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
+             "--duration", "120", "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         lines += viewer.stdout.readlines()
         viewer_code = viewer.wait(timeout=400)
-        code = run.wait(timeout=120)
+        # the viewer has seen what it needs; the run (120 s, so it outlasts a slow browser)
+        # is stopped the way a user stops it: SIGTERM finishes the recording
+        if run.poll() is None:
+            run.terminate()
+        code = run.wait(timeout=60)
     finally:
         for process in (viewer, run):
             if process is not None and process.poll() is None:
@@ -232,6 +236,7 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     summary["_exit"], summary["_log"] = viewer_code, "".join(lines)[-3000:]
     print(f"the live check took {time.monotonic() - started:.0f} s; screenshots in {out}")
     summary["_run_exit"] = code
+    summary["_recorded"] = read_recording(work / "live.mcap")
     summary["_out"] = out
     summary["_robots"] = [r.id for r in load_scenario(SCENARIO).robots]
     summary["_circles"] = len(load_scenario(SCENARIO).world.circles)
@@ -240,7 +245,10 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
 
 def test_live_the_viewer_connects_with_no_problems_and_lists_the_live_channels(live: dict[str, Any]) -> None:
     assert live["_exit"] == 0 and live["ok"], live.get("fatal") or live["_log"]
-    assert live["_run_exit"] == 0
+    # stopped by SIGTERM once the viewer was done (143), or ended on its own first (0) when
+    # the browser was slower than the run; either way the recording is finished
+    assert live["_run_exit"] in (0, 143), live["_run_exit"]
+    assert live["_recorded"].complete and len(live["_recorded"].truths) > 0
     assert live["pageErrors"] == [], live["pageErrors"]
     assert live["problemsTab"] == [], live["problemsTab"]
     assert sorted(set(live["topicsTab"])) == ["/events", "/scene", "/scene/arena", "/tf"]
