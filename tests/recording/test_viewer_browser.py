@@ -262,7 +262,8 @@ def test_live_the_3d_panels_show_every_robot_the_walls_and_obstacles(live: dict[
     _assert_walls_and_obstacles(_image(live, "live-3D_arena"), live["_circles"])
 
 
-def test_live_the_log_shows_the_formation_switches(live: dict[str, Any]) -> None:
+def test_live_the_log_shows_the_formation_switch(live: dict[str, Any]) -> None:
+    # the switch at 18 s; the one at 8 s may come before the viewer's retry reaches the
+    # server (a live server sends only what happens after a client subscribes)
     assert live["logSeenUntil"], live["panels"].get("RosOut!events")
-    text = live["panels"]["RosOut!events"]
-    assert "formation switch to diamond" in text and "formation switch to column" in text, text
+    assert "formation switch to column" in live["panels"]["RosOut!events"]
