@@ -102,4 +102,4 @@ def run_inprocess(
         bus.pump()  # their last reports (malformed input) to the observers
     counters = [SimpleNamespace(**a.counters()) for a in agents]
     return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
-                     links=link_totals(counters), applied=[a.command_seq for a in agents])
+                     links=link_totals(counters), applied=[a.state.command_seq for a in agents])
