@@ -101,5 +101,7 @@ def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_pat
     assert recorder.malformed == 3 * sent  # robot 0's state and diag, the team commands
     events = [m for m in iter_messages(tmp_path / "flood.mcap")
               if isinstance(m, RecordedMessage) and m.topic == "/events"]
-    assert sum(b"malformed" in m.data for m in events) <= 4 * (wall_s + 2), (len(events), wall_s)
-    assert len(events) < 50 < sent
+    # four processes, each: the first at once, at most one summary a second, one on close
+    bound = 4 * (wall_s + 2)
+    assert sum(b"malformed" in m.data for m in events) <= bound, (len(events), wall_s)
+    assert len(events) <= bound + 1 < sent / 100  # and the run's own first line
