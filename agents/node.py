@@ -108,7 +108,7 @@ class AgentNode:
         self._follow(self.relation.leader)
         # publishers declared before the run starts, so that the first tick is not also the one
         # on which every agent's routes are built (64 agents at once missed the first 0.5 s)
-        for key in (keys.state(robot_id), keys.cmd(robot_id), keys.event()):
+        for key in (keys.state(robot_id), keys.cmd(robot_id), keys.robot_event(robot_id)):
             bus.advertise(key)
         if diagnostics:  # declares the diag publisher now, so its matching status is known early
             bus.has_subscribers(keys.diag(robot_id))
@@ -335,7 +335,7 @@ class AgentNode:
         else:
             text = (f"robot {self.id}: leader {self.relation.leader} lost; now follows robot "
                     f"{relation.leader} ({relation.kind})")
-        self.bus.publish(self.keys.event(), encode(Event(
+        self.bus.publish(self.keys.robot_event(self.id), encode(Event(
             t_s=sense.t_s, text=text, level="warning", source=f"robot {self.id}")))
 
     def _step(self, sense: Sense, relation: Relation, leader: LeaderState | None, age: int) -> None:

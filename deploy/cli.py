@@ -10,7 +10,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from agents.params import Params, parameter_table
+from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
+from deploy.pki import Authority, KeysError, load_authority
 from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
@@ -105,7 +107,13 @@ def _parser() -> argparse.ArgumentParser:
                      help="every process in its own network namespace (root; iproute2, nftables), "
                           "optionally with this packet loss on every link, e.g. --netns 0.1")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                     help="use the Zenoh router at ENDPOINT instead of starting one")
+                     help="use the Zenoh router at ENDPOINT instead of starting one (needs --insecure)")
+    run.add_argument("--insecure", action="store_true",
+                     help="for comparison only: no certificates, no TLS, no access control; anyone "
+                          "who reaches the router can join and forge any message (docs/security.md)")
+    run.add_argument("--ca", type=Path, metavar="DIR",
+                     help="sign the run's certificates with the CA of `formations keys init DIR` "
+                          "(default: a CA made for the run)")
     run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                      help="pass ARG to every agent process (repeatable)")
     run.add_argument("--world-arg", action="append", default=[], metavar="ARG",
@@ -170,6 +178,7 @@ def _parser() -> argparse.ArgumentParser:
     for name, what in PROCESSES.items():
         sub.add_parser(name, help=what[1], add_help=False)
 
+    add_keys_parser(sub)
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (the README's)")
@@ -207,13 +216,34 @@ def _run(args: argparse.Namespace) -> int:
                             "recorder": [] if args.live is None else ["--live", str(args.live)],
                             "world": [*args.world_arg, "--speed", str(args.speed)]},
                 progress=progress_printer(scenario, args.quiet), topology=args.topology,
-                netns_loss=args.netns)
+                netns_loss=args.netns, secure=not args.insecure,
+                authority=_authority(args))
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     summary = result.summary
     print(json.dumps(summary) if args.json else render_text(summary))
     return 0
+
+
+def _authority(args: argparse.Namespace) -> Authority | None:
+    """The CA of ``--ca``; with ``--insecure``, a warning that says what the run gives up."""
+    if args.insecure:
+        if args.ca is not None:
+            raise ScenarioError("--ca and --insecure contradict each other: drop one")
+        print("formations: --insecure: for comparison only; no authentication, no encryption, "
+              "no access control: anyone who reaches the router can join the run and forge any "
+              "message", file=sys.stderr)
+        return None
+    if args.connect:
+        raise ScenarioError("--connect: a secure run starts its own router; add --insecure to use "
+                            "an existing router without authentication")
+    if args.ca is None:
+        return None
+    try:
+        return load_authority(args.ca)
+    except KeysError as error:
+        raise ScenarioError(f"--ca: {error}") from None
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -256,6 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _render(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "keys":
+            return keys_command(args)
         if args.command == "scenarios":
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")
@@ -269,7 +301,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
-    except (ScenarioError, RecordingError) as error:
+    except (ScenarioError, RecordingError, KeysError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return 2
     except (SupervisorError, NetnsError) as error:

@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents.params import Params
+from deploy.identities import RunIdentities
 from deploy.netns import NetworkNamespaces
+from deploy.pki import Authority, role_of_robot
 from deploy.report import report
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
@@ -34,7 +36,7 @@ from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
 from protocol.messages import Control, Event, WorldTick
-from protocol.transport import free_tcp_endpoint, zenoh_config
+from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 
 PR_SET_PDEATHSIG = 1
@@ -75,6 +77,12 @@ class SupervisorError(RuntimeError):
     """A child failed or never came up; the message names it and quotes its error."""
 
 
+def _role(name: str) -> str:
+    """The role (certificate common name) of a child: ``agent 3`` -> ``robot-3``."""
+    kind, _, ident = name.partition(" ")
+    return role_of_robot(int(ident)) if kind == "agent" else kind
+
+
 def _die_with_parent() -> None:
     """In the child, before exec: SIGKILL me when my parent dies."""
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -112,7 +120,8 @@ class Supervisor:
                  connect: Sequence[str] = (), paper_literal: bool = False,
                  extra_args: dict[str, list[str]] | None = None,
                  announce: Callable[[str], None] | None = None, topology: str = "auto",
-                 testbed: NetworkNamespaces | None = None) -> None:
+                 testbed: NetworkNamespaces | None = None, secure: bool = True,
+                 authority: Authority | None = None) -> None:
         self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None,
                                          bool(scenario.process_faults))
         self.testbed = testbed
@@ -122,16 +131,27 @@ class Supervisor:
         self.config = run_config(scenario, self.run, params,
                                  {**run_metadata(scenario, mode, paper_literal),
                                   "topology": self.topology})
+        self._logs = tempfile.TemporaryDirectory(prefix="formations-")  # owner-only (mkdtemp)
+        self.identities: RunIdentities | None = None
+        if secure:
+            if connect:
+                raise SupervisorError("a secure run starts its own router: drop --connect, or add "
+                                      "--insecure to use a router without authentication")
+            self.identities = RunIdentities(
+                Path(self._logs.name) / "keys", self.keys, [r.id for r in scenario.robots],
+                authority, hosts=[testbed.router_address] if testbed is not None else [])
+        own = self.identities.directory("supervisor") if self.identities else None
+        self.protocol = scheme(own)
         if connect:
             self.endpoints = list(connect)
             self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
         elif testbed is not None:  # the router on the bridge, every child in its namespace
             port = free_tcp_endpoint().rsplit(":", 1)[1]
-            self.endpoints = [f"tcp/{testbed.router_address}:{port}"]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
+            self.endpoints = [f"{self.protocol}/{testbed.router_address}:{port}"]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own))
         else:
-            self.endpoints = [free_tcp_endpoint()]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
+            self.endpoints = [free_tcp_endpoint(protocol=self.protocol)]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own))
         self.extra = extra_args or {}
         self.announce = announce or (lambda text: print(text, file=sys.stderr))
         self.children: list[Child] = []
@@ -143,7 +163,6 @@ class Supervisor:
         self.started = False
         self._changes: list[tuple[str, bool]] = []
         self._resend_schedule = False
-        self._logs = tempfile.TemporaryDirectory(prefix="formations-")
         payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: payload)
         self.bus.watch_liveliness(self.keys.alive("**"), self._on_liveliness)
@@ -185,6 +204,8 @@ class Supervisor:
 
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
         transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
+        if self.identities is not None:  # the path of its own identity, never a key
+            transport += ["--keys", str(self.identities.directory(_role(name)))]
         if self.topology == "peer":
             transport += ["--zmode", "peer", *self._mesh_links(name)]
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
@@ -206,7 +227,7 @@ class Supervisor:
         Found by gossip instead, some pair of peers failed to link in 4 of 12 runs of 6 robots
         (each side waiting for the other), and the mesh routes only over direct links."""
         if name not in self._peer_endpoints:  # a restarted agent keeps its endpoint
-            self._peer_endpoints[name] = free_tcp_endpoint()
+            self._peer_endpoints[name] = free_tcp_endpoint(protocol=self.protocol)
         own = self._peer_endpoints[name]
         names = list(self._peer_endpoints)
         earlier = [self._peer_endpoints[other] for other in names[:names.index(name)]]
@@ -369,11 +390,15 @@ def run_distributed(
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int, int], None] | None = None, topology: str = "auto",
     announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
+    secure: bool = True, authority: Authority | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
     ``netns_loss``: run every process in its own network namespace, with that
     packet loss on every namespace's outgoing link (deploy/netns.py).
+    ``secure`` (the default): every process holds a certificate of the run's CA (made for
+    the run, or signed by ``authority``), every link is mutual TLS, and the run's access
+    control polices every session (docs/security.md).
     """
     out = out or default_out(scenario)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -382,7 +407,8 @@ def run_distributed(
         if netns_loss is not None:
             testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss))
         supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
-                                announce=announce, topology=topology, testbed=testbed)
+                                announce=announce, topology=topology, testbed=testbed,
+                                secure=secure, authority=authority)
         try:
             with sigterm_exits():
                 supervisor.start()

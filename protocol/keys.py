@@ -40,7 +40,7 @@ class Keys:
         message for those 2N a tick.
         """
         return [f"{self.prefix}/{part}" for part in
-                ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag")]
+                ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag", "robot/*/event")]
 
     def topic(self, key: str) -> str:
         """The recording's topic of a key: the key without the run's prefix, from ``/``."""
@@ -56,10 +56,10 @@ class Keys:
     def world_map(self) -> str:
         return f"{self.prefix}/world/map"
 
-    def sense(self, robot: int) -> str:
+    def sense(self, robot: int | str) -> str:
         return f"{self.prefix}/robot/{robot}/sense"
 
-    def state(self, robot: int) -> str:
+    def state(self, robot: int | str) -> str:
         return f"{self.prefix}/robot/{robot}/state"
 
     def cmd(self, robot: int) -> str:
@@ -70,6 +70,11 @@ class Keys:
 
     def diag(self, robot: int) -> str:
         return f"{self.prefix}/robot/{robot}/diag"
+
+    def robot_event(self, robot: int) -> str:
+        """A robot's own lines for the run's events (its leader lost, ...): on its own key, so
+        that access control tells its author apart from the supervisor's ``run/event``."""
+        return f"{self.prefix}/robot/{robot}/event"
 
     def team_command(self) -> str:
         return f"{self.prefix}/team/command"

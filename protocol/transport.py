@@ -44,15 +44,22 @@ def add_transport_arguments(parser: argparse.ArgumentParser, default_mode: str =
                        help="peer mode: link only to the --connect endpoints (no gossip scouting)")
     group.add_argument("--config", dest="zconfig", type=Path, metavar="FILE",
                        help="a zenoh JSON5 configuration file (the options above override it)")
+    group.add_argument("--keys", dest="identity", type=Path, metavar="DIR",
+                       help="this process's identity directory (ca.pem, cert.pem, key.pem, "
+                            "access_control.json): mutual TLS and the run's access control; "
+                            "endpoints are then tls/...")
 
 
 def zenoh_config(
     mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
     config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS, gossip: bool = True,
+    identity: Path | None = None,
 ) -> zenoh.Config:
     """A zenoh Config with scouting off, explicit endpoints, the low-latency transport for
-    peers, and no shared memory."""
+    peers, and no shared memory; with ``identity``, mutual TLS only and its access control."""
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    if identity is not None:
+        secure(config, identity)
     named = config_file.read_text() if config_file else ""  # options the file sets itself
     if mode == "peer" and "lowlatency" not in named:
         config.insert_json5("transport/unicast/lowlatency", "true")
@@ -74,7 +81,7 @@ def zenoh_config(
         config.insert_json5("listen/endpoints", json.dumps(listen))
     elif mode == "peer":  # peers must listen, or the others cannot link to them (and a
         # router does not forward between peers): on loopback, a free port
-        config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+        config.insert_json5("listen/endpoints", json.dumps([f"{scheme(identity)}/127.0.0.1:0"]))
     elif mode == "router":
         config.insert_json5("listen/endpoints", json.dumps([]))
     return config
@@ -92,7 +99,42 @@ def mesh_peers(args: argparse.Namespace, robots: int) -> int:
 
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip)
+    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip,
+                        identity=args.identity)
+
+
+IDENTITY_FILES = {"root_ca_certificate": "ca.pem", "listen_certificate": "cert.pem",
+                  "listen_private_key": "key.pem", "connect_certificate": "cert.pem",
+                  "connect_private_key": "key.pem"}
+ACCESS_CONTROL = "access_control.json"
+
+
+def scheme(identity: Path | None) -> str:
+    """The link protocol of a session: ``tls`` with an identity, else ``tcp``."""
+    return "tcp" if identity is None else "tls"
+
+
+def secure(config: zenoh.Config, identity: Path) -> None:
+    """Mutual TLS with the certificate and key in ``identity`` (peers must hold a valid
+    certificate of the same CA), TLS links only, and the run's access control from
+    ``identity/access_control.json``.  zenoh reads the key from its file: it never passes
+    through the command line or the environment.
+
+    ``close_link_on_expiration`` stays off: in zenoh 1.10.2 a session with it panics on close
+    ("handle should be set"); an expired certificate is refused at the handshake anyway."""
+    missing = [name for name in [*IDENTITY_FILES.values(), ACCESS_CONTROL] if not (identity / name).is_file()]
+    if missing:
+        raise ValueError(f"--keys {identity}: missing {', '.join(sorted(set(missing)))} "
+                         "(make them with `formations keys issue`)")
+    tls = {field: str((identity / name).resolve()) for field, name in IDENTITY_FILES.items()}
+    tls.update(enable_mtls=True, verify_name_on_connect=True)
+    config.insert_json5("transport/link/tls", json.dumps(tls))
+    config.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+    try:
+        policy = json.loads((identity / ACCESS_CONTROL).read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"{identity / ACCESS_CONTROL}: not a readable JSON policy ({error})") from None
+    config.insert_json5("access_control", json.dumps(policy))
 
 
 def stop_on_signals() -> threading.Event:
@@ -107,9 +149,9 @@ def stop_on_signals() -> threading.Event:
     return done
 
 
-def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """A TCP endpoint on a port that was free a moment ago."""
+def free_tcp_endpoint(host: str = "127.0.0.1", protocol: str = "tcp") -> str:
+    """A TCP (or TLS over TCP) endpoint on a port that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind((host, 0))
         port = probe.getsockname()[1]
-    return f"tcp/{host}:{port}"
+    return f"{protocol}/{host}:{port}"

@@ -196,7 +196,7 @@ def test_the_policy_is_logged_and_undone_when_the_leader_is_heard_again(tmp_path
     scenario = replace(_case("c1-column-pair"), faults=cut)
     result = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "cut.mcap")
     events = [json.loads(m.data) for m in iter_messages(tmp_path / "cut.mcap")
-              if isinstance(m, RecordedMessage) and m.topic == "/run/event"]
+              if isinstance(m, RecordedMessage) and m.topic == "/robot/1/event"]
     assert [(round(e["t_s"], 2), e["source"]) for e in events] == [(10.95, "robot 1"), (20.0, "robot 1")]
     assert "leads the team" in events[0]["text"] and "back to its leader 0" in events[1]["text"]
     texts = [text for _, _, text in _events(tmp_path / "cut.mcap")]

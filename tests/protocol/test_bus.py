@@ -114,7 +114,8 @@ def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
     for expr in keys.recorded():
         bus.subscribe(expr, _recorder(heard, "rec"))
     wire = [keys.sense(3), keys.cmd(3), keys.state(3), keys.diag(3), keys.tick(), keys.truth(),
-            keys.world_map(), keys.team_command(), keys.run_config(), keys.control(), keys.event()]
+            keys.world_map(), keys.team_command(), keys.run_config(), keys.control(), keys.event(),
+            keys.robot_event(3)]
     for key in wire:
         bus.publish(key, key.encode())
     bus.pump()
