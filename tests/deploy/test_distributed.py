@@ -123,6 +123,8 @@ def test_what_an_agent_receives_per_tick_does_not_grow_with_the_team(tmp_path: P
 
 
 def test_malformed_payloads_are_counted_and_ignored(tmp_path: Path) -> None:
+    """On an insecure run, whose router lets anyone publish (a secure run admits no injector
+    at all: tests/security/test_attacks.py)."""
     endpoint = free_tcp_endpoint()
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
     injector = ZenohBus(zenoh_config("client", connect=[endpoint]))
@@ -141,7 +143,7 @@ def test_malformed_payloads_are_counted_and_ignored(tmp_path: Path) -> None:
     thread.start()
     try:
         result = run_distributed(scenario, scenario_params(scenario), mode="lockstep",
-                                 out=tmp_path / "bad.mcap", connect=[endpoint])
+                                 out=tmp_path / "bad.mcap", connect=[endpoint], secure=False)
     finally:
         stop.set()
         thread.join(5)
