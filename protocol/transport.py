@@ -126,7 +126,7 @@ def secure(config: zenoh.Config, identity: Path) -> None:
     if missing:
         raise ValueError(f"--keys {identity}: missing {', '.join(sorted(set(missing)))} "
                          "(make them with `formations keys issue`)")
-    tls = {field: str((identity / name).resolve()) for field, name in IDENTITY_FILES.items()}
+    tls: dict[str, str | bool] = {field: str((identity / name).resolve()) for field, name in IDENTITY_FILES.items()}
     tls.update(enable_mtls=True, verify_name_on_connect=True)
     config.insert_json5("transport/link/tls", json.dumps(tls))
     config.insert_json5("transport/link/protocols", json.dumps(["tls"]))
