@@ -22,6 +22,7 @@ import argparse
 import json
 import signal
 import socket
+import sys
 import threading
 from pathlib import Path
 from types import FrameType
@@ -99,8 +100,13 @@ def mesh_peers(args: argparse.Namespace, robots: int) -> int:
 
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip,
-                        identity=args.identity)
+    """The process's Config; a missing or unreadable ``--keys`` directory exits with status 2."""
+    try:
+        return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip,
+                            identity=args.identity)
+    except ValueError as error:
+        print(f"formations: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 IDENTITY_FILES = {"root_ca_certificate": "ca.pem", "listen_certificate": "cert.pem",
