@@ -22,6 +22,10 @@ Ingress, per role:
 
 Egress is allowed to every member of the run (only they can connect), on the
 run's keys only.
+
+Puts and tokens, the messages of every tick, are matched against exact keys
+(zenoh matches those faster than wildcards); declarations and queries, made once,
+against the run's wildcard.
 """
 
 from __future__ import annotations
@@ -33,8 +37,9 @@ from deploy.pki import role_of_robot
 from protocol.keys import Keys
 
 LIVELINESS_WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
-EVERY_MESSAGE = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
-                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+SAYING = ["put", "liveliness_token"]
+DECLARING = ["delete", "declare_subscriber", "query", "declare_queryable", "reply",
+             "declare_liveliness_subscriber", "liveliness_query"]
 
 
 def _rule(rule_id: str, messages: Sequence[str], key_exprs: Sequence[str], flow: str = "ingress") -> dict[str, Any]:
@@ -63,10 +68,10 @@ def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
     ]
 
 
-def world_rules(keys: Keys) -> list[dict[str, Any]]:
+def world_rules(keys: Keys, robots: Sequence[int]) -> list[dict[str, Any]]:
     return [
-        _rule("world-says", ["put"], [keys.tick(), keys.truth(), keys.world_map(), keys.sense("*"),
-                                      keys.control()]),
+        _rule("world-says", ["put"], [keys.tick(), keys.truth(), keys.world_map(), keys.control(),
+                                      *map(keys.sense, robots)]),
         _rule("world-token", ["liveliness_token"], [keys.alive("world")]),
         _rule("world-hears", ["declare_subscriber"], [keys.cmd_all(), keys.team_command(), keys.control()]),
         *_common(keys, "world"),
@@ -81,23 +86,32 @@ def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
     ]
 
 
-def supervisor_rules(keys: Keys) -> list[dict[str, Any]]:
-    """The supervisor's session is the run's router: it relays every key of the run."""
-    return [_rule("supervisor-relays", EVERY_MESSAGE, [keys.everything()])]
+def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
+    """Every key that is put or declared as a token in a run with these robots."""
+    per_robot = [f(r) for r in robots for f in (keys.sense, keys.state, keys.cmd, keys.diag,
+                                                  keys.robot_event, lambda r: keys.alive("robot", r))]
+    return [keys.tick(), keys.truth(), keys.world_map(), keys.team_command(), keys.control(),
+            keys.event(), keys.alive("world"), keys.alive("recorder"), *per_robot]
+
+
+def relay_rules(rid: str, keys: Keys, robots: Sequence[int], flow: str = "ingress") -> list[dict[str, Any]]:
+    """Everything of the run: what a router forwards (and what members may be sent)."""
+    return [_rule(f"{rid}-says", SAYING, spoken(keys, robots), flow),
+            _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow)]
 
 
 def access_control(keys: Keys, robots: Sequence[int]) -> dict[str, Any]:
     """The run's zenoh ``access_control`` object: the same in every session of the run."""
     by_role: dict[str, list[dict[str, Any]]] = {
-        "supervisor": supervisor_rules(keys), "world": world_rules(keys),
+        "supervisor": relay_rules("supervisor", keys, robots), "world": world_rules(keys, robots),
         "recorder": recorder_rules(keys), **{role_of_robot(r): robot_rules(keys, r) for r in robots}}
     members = list(by_role)
-    egress = _rule("members-egress", EVERY_MESSAGE, [keys.everything()], flow="egress")
-    rules = [egress, *(rule for role_rules in by_role.values() for rule in role_rules)]
+    egress = relay_rules("members-egress", keys, robots, flow="egress")
+    rules = [*egress, *(rule for role_rules in by_role.values() for rule in role_rules)]
     subjects = [{"id": role, "cert_common_names": [role]} for role in members]
     subjects.append({"id": "members", "cert_common_names": members})
     policies = [{"id": f"{role}-policy", "rules": [r["id"] for r in role_rules], "subjects": [role]}
                 for role, role_rules in by_role.items()]
-    policies.append({"id": "members-policy", "rules": ["members-egress"], "subjects": ["members"]})
+    policies.append({"id": "members-policy", "rules": [r["id"] for r in egress], "subjects": ["members"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
