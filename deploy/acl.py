@@ -100,10 +100,14 @@ def relay_rules(rid: str, keys: Keys, robots: Sequence[int], flow: str = "ingres
             _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow)]
 
 
-def access_control(keys: Keys, robots: Sequence[int]) -> dict[str, Any]:
-    """The run's zenoh ``access_control`` object: the same in every session of the run."""
+def access_control(keys: Keys, robots: Sequence[int], routers: Sequence[str] = ()) -> dict[str, Any]:
+    """The run's zenoh ``access_control`` object: the same in every session of the run.
+    ``routers``: the roles of the hosts' routers of a deployed run, which relay like the
+    supervisor's."""
     by_role: dict[str, list[dict[str, Any]]] = {
-        "supervisor": relay_rules("supervisor", keys, robots), "world": world_rules(keys, robots),
+        "supervisor": relay_rules("supervisor", keys, robots),
+        **{router: relay_rules(router, keys, robots) for router in routers},
+        "world": world_rules(keys, robots),
         "recorder": recorder_rules(keys), **{role_of_robot(r): robot_rules(keys, r) for r in robots}}
     members = list(by_role)
     egress = relay_rules("members-egress", keys, robots, flow="egress")

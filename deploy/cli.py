@@ -10,13 +10,14 @@ from dataclasses import replace
 from pathlib import Path
 
 from agents.params import Params, parameter_table
+from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
 from deploy.pki import Authority, KeysError, load_authority
 from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
-from deploy.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario, paper_scenarios
+from deploy.scenario import DEFAULT_SCENARIO, Scenario, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
 from deploy.supervisor import SupervisorError, run_distributed
 from protocol.faults import FOREVER, FaultRule
@@ -111,6 +112,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--insecure", action="store_true",
                      help="for comparison only: no certificates, no TLS, no access control; anyone "
                           "who reaches the router can join and forge any message (docs/security.md)")
+    run.add_argument("--deploy", type=Path, metavar="FILE",
+                     help="run over several hosts as the deployment file says (docs/deployment.md)")
     run.add_argument("--ca", type=Path, metavar="DIR",
                      help="sign the run's certificates with the CA of `formations keys init DIR` "
                           "(default: a CA made for the run)")
@@ -217,7 +220,7 @@ def _run(args: argparse.Namespace) -> int:
                             "world": [*args.world_arg, "--speed", str(args.speed)]},
                 progress=progress_printer(scenario, args.quiet), topology=args.topology,
                 netns_loss=args.netns, secure=not args.insecure,
-                authority=_authority(args))
+                authority=_authority(args), deployment=_deployment(args, scenario))
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -244,6 +247,15 @@ def _authority(args: argparse.Namespace) -> Authority | None:
         return load_authority(args.ca)
     except KeysError as error:
         raise ScenarioError(f"--ca: {error}") from None
+
+
+def _deployment(args: argparse.Namespace, scenario: Scenario) -> Deployment | None:
+    if args.deploy is None:
+        return None
+    if args.mode == "inprocess" or args.insecure or args.connect or args.netns is not None:
+        raise ScenarioError("--deploy: a deployed run is distributed and secure, with its own routers: "
+                            "drop --mode inprocess, --insecure, --connect and --netns")
+    return load_deployment(args.deploy, [r.id for r in scenario.robots])
 
 
 def _report(args: argparse.Namespace) -> int:

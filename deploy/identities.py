@@ -22,13 +22,14 @@ class RunIdentities:
     """Every role's identity directory for a run, under ``base`` (made owner-only)."""
 
     def __init__(self, base: Path, keys: Keys, robots: Sequence[int],
-                 authority: Authority | None = None, hosts: Sequence[str] = ()) -> None:
+                 authority: Authority | None = None, hosts: Sequence[str] = (),
+                 routers: Sequence[str] = ()) -> None:
         self.base = private_dir(base)
         self.authority = authority or new_authority(f"formations run {keys.run}")
         self.hosts = list(hosts)
-        self.policy = json.dumps(access_control(keys, robots), indent=1).encode()
+        self.policy = json.dumps(access_control(keys, robots, routers), indent=1).encode()
         self._made: dict[str, Path] = {}
-        for role in roles(robots):
+        for role in [*roles(robots), *routers]:
             self.directory(role)
 
     def directory(self, role: str) -> Path:

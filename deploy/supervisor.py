@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents.params import Params
+from deploy.deployment import Deployment
+from deploy.hosts import Placement
 from deploy.identities import RunIdentities
 from deploy.netns import NetworkNamespaces
 from deploy.pki import Authority, role_of_robot
@@ -80,6 +82,8 @@ class SupervisorError(RuntimeError):
 def _role(name: str) -> str:
     """The role (certificate common name) of a child: ``agent 3`` -> ``robot-3``."""
     kind, _, ident = name.partition(" ")
+    if kind == "router":
+        return f"router-{ident}"
     return role_of_robot(int(ident)) if kind == "agent" else kind
 
 
@@ -121,9 +125,13 @@ class Supervisor:
                  extra_args: dict[str, list[str]] | None = None,
                  announce: Callable[[str], None] | None = None, topology: str = "auto",
                  testbed: NetworkNamespaces | None = None, secure: bool = True,
-                 authority: Authority | None = None) -> None:
-        self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None,
+                 authority: Authority | None = None, deployment: Deployment | None = None) -> None:
+        self.topology = resolve_topology(topology, len(scenario.robots),
+                                         testbed is not None or deployment is not None,
                                          bool(scenario.process_faults))
+        self.placement = Placement(deployment, testbed, deployment.address) if deployment else None
+        if self.placement is not None and not secure:
+            raise SupervisorError("a deployed run is secure: drop --insecure")
         self.testbed = testbed
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
@@ -137,14 +145,20 @@ class Supervisor:
             if connect:
                 raise SupervisorError("a secure run starts its own router: drop --connect, or add "
                                       "--insecure to use a router without authentication")
+            hosts = ([testbed.router_address] if testbed is not None else []) if self.placement is None \
+                else self.placement.all_addresses()
             self.identities = RunIdentities(
                 Path(self._logs.name) / "keys", self.keys, [r.id for r in scenario.robots],
-                authority, hosts=[testbed.router_address] if testbed is not None else [])
+                authority, hosts=hosts,
+                routers=[_role(r) for r in self.placement.routers()] if self.placement else ())
         own = self.identities.directory("supervisor") if self.identities else None
         self.protocol = scheme(own)
         if connect:
             self.endpoints = list(connect)
             self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
+        elif self.placement is not None:  # the hosts' routers link to this one
+            self.endpoints = [self.placement.supervisor_endpoint]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own, gossip=False))
         elif testbed is not None:  # the router on the bridge, every child in its namespace
             port = free_tcp_endpoint().rsplit(":", 1)[1]
             self.endpoints = [f"{self.protocol}/{testbed.router_address}:{port}"]
@@ -202,7 +216,9 @@ class Supervisor:
 
     # --- children -------------------------------------------------------------------
 
-    def _spawn(self, name: str, module: str, args: list[str]) -> Child:
+    def _spawn(self, name: str, module: str, args: list[str]) -> Child | None:
+        if self.placement is not None:
+            return self._spawn_placed(name, module, args)
         transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
         if self.identities is not None:  # the path of its own identity, never a key
             transport += ["--keys", str(self.identities.directory(_role(name)))]
@@ -211,6 +227,22 @@ class Supervisor:
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
         if self.testbed is not None:
             argv = self.testbed.prefix(name) + argv
+        return self._popen(name, argv)
+
+    def _spawn_placed(self, name: str, module: str, args: list[str]) -> Child | None:
+        """A deployed run: the process on its host, a client of that host's router; None for a
+        manual host (the user starts it; the supervisor waits for its liveliness)."""
+        assert self.placement is not None
+        identity = self.identities.directory(_role(name)) if self.identities else None
+        argv = self.placement.command(name, module, [
+            *args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
+            identity, sys.executable, self.run)
+        if isinstance(argv, str):
+            self.announce(f"  {argv}")
+            return None
+        return self._popen(name, argv)
+
+    def _popen(self, name: str, argv: list[str]) -> Child:
         log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
         with open(log_path, "wb") as log_file:
             process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log_file,
@@ -264,6 +296,8 @@ class Supervisor:
 
     def start(self) -> None:
         base = ["--run", self.run]
+        for router in self.placement.routers() if self.placement else []:
+            self._spawn(router, "deploy.router", [])
         self._spawn("recorder", "recording.process",
                     [*base, "--out", str(self.out), "--start-ns", str(time.time_ns()),
                      *(RECORDER_IDLE if self.mode == "lockstep" else ())])
@@ -390,7 +424,7 @@ def run_distributed(
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int, int], None] | None = None, topology: str = "auto",
     announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
-    secure: bool = True, authority: Authority | None = None,
+    secure: bool = True, authority: Authority | None = None, deployment: Deployment | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
@@ -404,11 +438,11 @@ def run_distributed(
     out.parent.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         testbed = None
-        if netns_loss is not None:
-            testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss))
+        if netns_loss is not None or (deployment is not None and deployment.uses_netns()):
+            testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss or 0.0))
         supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
                                 announce=announce, topology=topology, testbed=testbed,
-                                secure=secure, authority=authority)
+                                secure=secure, authority=authority, deployment=deployment)
         try:
             with sigterm_exits():
                 supervisor.start()
