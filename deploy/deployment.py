@@ -151,13 +151,13 @@ def _host(path: Path, k: int, table: Any) -> Host:
     where = f"host {k + 1}"
     if not isinstance(table, dict):
         raise _fail(path, where, "not a table", "write [[host]] tables")
-    for key in set(table) - HOST_KEYS:
-        raise _fail(path, f"{where}.{key}", "unknown field", f"known: {', '.join(sorted(HOST_KEYS))}")
     name = table.get("name")
     if not isinstance(name, str) or not HOST_NAME.match(name):
         raise _fail(path, f"{where}.name", f"{name!r} is not a host name",
                     "1-15 lower-case letters, digits and '-', starting with a letter")
     where = f"host {name!r}"
+    for key in sorted(set(table) - HOST_KEYS):
+        raise _fail(path, f"{where}.{key}", "unknown field", f"known: {', '.join(sorted(HOST_KEYS))}")
     start = table.get("start")
     if start not in STARTS:
         raise _fail(path, f"{where}.start", f"{start!r} is not a start method", f"use one of {', '.join(STARTS)}")

@@ -1,0 +1,163 @@
+"""Deployment files (validated like scenarios) and a run over three hosts in network namespaces.
+
+The namespaces are the run's own (named with the pid), made and removed by it;
+every process is stopped by its PID.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from deploy.deployment import DeploymentError, load_deployment
+from deploy.runconfig import scenario_params
+from deploy.runner import run_scenario
+from deploy.scenario import load_scenario
+from deploy.supervisor import run_distributed
+from recording.reader import read_recording
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+EXAMPLE = ROOT / "deploy" / "examples" / "three-hosts-netns.toml"
+ROBOTS = [0, 1, 2, 3]
+NEEDS_ROOT = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("nft") is None or shutil.which("ip") is None,
+                                reason="needs root, iproute2 and nftables")
+
+
+def _write(tmp: Path, text: str) -> Path:
+    path = tmp / "d.toml"
+    path.write_text(text)
+    return path
+
+
+GOOD = """
+[deployment]
+address = "10.0.0.10"
+[[host]]
+name = "base"
+start = "ssh"
+address = "10.0.0.11"
+ssh = "robot@10.0.0.11"
+world = true
+recorder = true
+[[host]]
+name = "left"
+start = "manual"
+address = "10.0.0.12"
+robots = [0, 1, 2, 3]
+"""
+
+
+def test_the_example_and_a_mixed_file_load() -> None:
+    example = load_deployment(EXAMPLE, ROBOTS)
+    assert [h.name for h in example.hosts] == ["base", "left", "right"]
+    assert example.host_of("world").name == "base" and example.host_of("agent 3").name == "right"
+
+
+def test_a_mixed_file_loads(tmp_path: Path) -> None:
+    deployment = load_deployment(_write(tmp_path, GOOD), ROBOTS)
+    assert deployment.host_of("recorder").ssh == "robot@10.0.0.11"
+    assert deployment.host_of("agent 2").start == "manual"
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2]'), "no host runs agent 3"),
+    (('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2, 3, 9]'), "agent 9 is not in the scenario's team"),
+    (('start = "manual"', 'start = "telnet"'), "host 'left'.start: 'telnet' is not a start method"),
+    (('address = "10.0.0.12"', 'address = "left.example"'), "host 'left'.address: 'left.example' is not an IP"),
+    (('address = "10.0.0.12"\n', ''), "host 'left'.address: missing"),
+    (('name = "left"', 'name = "Left Host"'), "host 2.name: 'Left Host' is not a host name"),
+    (('recorder = true', 'recorder = "yes"'), "host 'base'.recorder: 'yes' is not true or false"),
+    (('world = true\n', 'world = true\ncolour = 1\n'), "host 'base'.colour: unknown field"),
+    (('name = "left"', 'name = "base"'), "host 'base': named twice"),
+])
+def test_bad_files_are_refused_with_the_field_and_the_fix(tmp_path: Path, change: tuple[str, str],
+                                                         message: str) -> None:
+    text = GOOD.replace(*change, 1)
+    assert text != GOOD
+    with pytest.raises(DeploymentError) as error:
+        load_deployment(_write(tmp_path, text), ROBOTS)
+    assert str(error.value).startswith(str(tmp_path / "d.toml")) and message in str(error.value)
+
+
+def test_the_world_cannot_be_on_a_manual_host(tmp_path: Path) -> None:
+    text = GOOD.replace('world = true\n', '').replace('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2, 3]\nworld = true')
+    with pytest.raises(DeploymentError, match="the world on a manual host"):
+        load_deployment(_write(tmp_path, text), ROBOTS)
+
+
+def test_the_command_line_exits_2_naming_the_file(tmp_path: Path) -> None:
+    path = _write(tmp_path, GOOD.replace('start = "manual"', 'start = "telnet"'))
+    result = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "fig9-diamond-column", "--deploy",
+                             str(path)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert str(path) in result.stderr and "start" in result.stderr
+
+
+def _namespaces() -> set[str]:
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    return {line.split()[0] for line in listed.splitlines() if line.strip()}
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@NEEDS_ROOT
+@pytest.mark.multiprocess
+def test_three_hosts_in_namespaces_give_the_in_process_truth(tmp_path: Path) -> None:
+    """World and recorder on one host, the robots split over two others, a router per host:
+    lockstep fig9 records the in-process truth bit for bit."""
+    before = _namespaces()
+    scenario = load_scenario("fig9-diamond-column")
+    deployment = load_deployment(EXAMPLE, [r.id for r in scenario.robots])
+    pids: dict[str, int] = {}
+    namespaces: dict[str, str] = {}
+
+    def announce(text: str) -> None:
+        found = re.search(r"started (.+?) \(pid (\d+)\)", text)
+        if found:
+            pid = int(found.group(2))
+            pids[found.group(1)] = pid
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            namespaces[found.group(1)] = argv[3].decode()  # ip netns exec NS ...
+
+    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "d.mcap",
+                             deployment=deployment, announce=announce)
+    reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
+    recording = read_recording(tmp_path / "d.mcap")
+    assert recording.complete and recording.truths == read_recording(tmp_path / "inprocess.mcap").truths
+    assert result.summary["phases"] == reference.summary["phases"]
+    by_host = {host.name: {namespaces[p] for p in [*host.processes(), f"router {host.name}"]}
+               for host in deployment.hosts}
+    assert all(len(spaces) == 1 for spaces in by_host.values()), by_host  # a host is one namespace
+    assert len(set.union(*by_host.values())) == 3  # three hosts
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not all(_gone(p) for p in pids.values()):
+        time.sleep(0.05)
+    assert [name for name, pid in pids.items() if not _gone(pid)] == []
+    assert _namespaces() == before  # the run removed its namespaces
+
+
+@NEEDS_ROOT
+@pytest.mark.multiprocess
+def test_three_hosts_converge_in_realtime_with_ten_percent_loss(tmp_path: Path) -> None:
+    """10 % packet loss (nftables) on every host's link; realtime at 2x."""
+    before = _namespaces()
+    scenario = load_scenario("fig9-diamond-column")
+    deployment = load_deployment(EXAMPLE, [r.id for r in scenario.robots])
+    result = run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "rt.mcap",
+                             deployment=deployment, netns_loss=0.1, extra_args={"world": ["--speed", "2"]})
+    assert result.summary["collisions"] == 0
+    for phase in result.summary["phases"]:
+        assert phase["converged"] and phase["on_time"], phase
+    assert _namespaces() == before
