@@ -97,6 +97,21 @@ class NetworkNamespaces:
         self.hosts[name] = (ns, address)
         return ns, address
 
+    def cut(self, name: str) -> None:
+        """Drop every packet into and out of ``name``'s namespace (a cut link) until ``restore``."""
+        ns, _ = self.hosts[name]
+        _run("ip", "netns", "exec", ns, "nft", "add", "table", "inet", "formations_cut")
+        for chain, hook in (("in", "input"), ("out", "output")):
+            _run("ip", "netns", "exec", ns, "nft", "add", "chain", "inet", "formations_cut", chain,
+                 f"{{ type filter hook {hook} priority -10 ; }}")
+            _run("ip", "netns", "exec", ns, "nft", "add", "rule", "inet", "formations_cut", chain,
+                 "iifname" if chain == "in" else "oifname", "!=", "lo", "drop")
+
+    def restore(self, name: str) -> None:
+        """Undo ``cut``."""
+        ns, _ = self.hosts[name]
+        _run("ip", "netns", "exec", ns, "nft", "delete", "table", "inet", "formations_cut")
+
     def prefix(self, name: str) -> list[str]:
         """The command prefix that runs a program in ``name``'s namespace."""
         ns, _ = self.add_host(name)

@@ -425,11 +425,13 @@ def run_distributed(
     progress: Callable[[int, int], None] | None = None, topology: str = "auto",
     announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
     secure: bool = True, authority: Authority | None = None, deployment: Deployment | None = None,
+    testbed: NetworkNamespaces | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
     ``netns_loss``: run every process in its own network namespace, with that
     packet loss on every namespace's outgoing link (deploy/netns.py).
+    ``testbed``: namespaces the caller made (and removes), e.g. to cut a host's link.
     ``secure`` (the default): every process holds a certificate of the run's CA (made for
     the run, or signed by ``authority``), every link is mutual TLS, and the run's access
     control polices every session (docs/security.md).
@@ -437,8 +439,7 @@ def run_distributed(
     out = out or default_out(scenario)
     out.parent.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        testbed = None
-        if netns_loss is not None or (deployment is not None and deployment.uses_netns()):
+        if testbed is None and (netns_loss is not None or (deployment is not None and deployment.uses_netns())):
             testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss or 0.0))
         supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
                                 announce=announce, topology=topology, testbed=testbed,

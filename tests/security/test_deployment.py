@@ -161,3 +161,57 @@ def test_three_hosts_converge_in_realtime_with_ten_percent_loss(tmp_path: Path) 
     for phase in result.summary["phases"]:
         assert phase["converged"] and phase["on_time"], phase
     assert _namespaces() == before
+
+
+@NEEDS_ROOT
+@pytest.mark.multiprocess
+def test_a_hosts_link_cut_for_3_s_loses_its_robots_and_they_rejoin(tmp_path: Path) -> None:
+    """Realtime, nftables drop-all on host "left" (robots 0, the team leader, and 1) for 3 s:
+    both are seen gone, the policy acts (robot 2 loses its leader), both reappear when the
+    link returns, and nothing is left running."""
+    from dataclasses import replace
+
+    import msgspec
+
+    from deploy.netns import NetworkNamespaces
+    from recording.reader import RecordedMessage, iter_messages
+
+    before = _namespaces()
+    scenario = replace(load_scenario("fig9-diamond-column"), duration_s=60.0)
+    deployment = load_deployment(EXAMPLE, [r.id for r in scenario.robots])
+    pids: list[int] = []
+    cut: dict[str, float] = {}
+    with NetworkNamespaces() as bed:
+        def progress(tick: int, total: int) -> None:
+            now = time.monotonic()
+            if "at" not in cut and tick * scenario.dt >= 15.0:
+                bed.cut("host-left")
+                cut["at"] = now
+            elif "at" in cut and "restored" not in cut and now - cut["at"] >= 3.0:
+                bed.restore("host-left")
+                cut["restored"] = now
+
+        def announce(text: str) -> None:
+            found = re.search(r"\(pid (\d+)\)", text)
+            if found:
+                pids.append(int(found.group(1)))
+
+        run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "cut.mcap",
+                        deployment=deployment, testbed=bed, progress=progress, announce=announce,
+                        extra_args={"world": ["--speed", "2"]})
+    assert "restored" in cut, cut
+    events = [msgspec.json.decode(m.data) for m in iter_messages(tmp_path / "cut.mcap")
+              if isinstance(m, RecordedMessage) and m.topic in ("/run/event", "/robot/2/event")]
+    texts = [e["text"] for e in events]
+    for robot in (0, 1):
+        gone = texts.index(f"robot {robot} is gone")
+        assert f"robot {robot} appeared" in texts[gone:], texts
+    assert any(re.match(r"robot 2: leader \d lost", t) for t in texts), texts  # the policy acts
+    truths = read_recording(tmp_path / "cut.mcap").truths
+    assert any(not r.alive for t in truths for r in t.robots if r.id in (0, 1))
+    assert all(r.alive for r in truths[-1].robots)  # back at the end
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not all(_gone(p) for p in pids):
+        time.sleep(0.05)
+    assert [p for p in pids if not _gone(p)] == []
+    assert _namespaces() == before
