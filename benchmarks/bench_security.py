@@ -8,7 +8,12 @@ Prints, in one run:
    secure and insecure runs interleaved, medians of the repeats, and the cost in %;
 2. a Zenoh ping-pong round trip (64 bytes, the pong in a subprocess) over TCP,
    TLS (mutual) and TLS with an access-control policy, client -> router ->
-   client and peer <-> peer.
+   client and peer <-> peer;
+3. (root) lockstep ticks/s of fig9 (40 s sim) over three hosts in network namespaces
+   (deploy/examples/three-hosts-netns.toml, a router per host) against one host
+   (topology router), both secure;
+4. realtime, 20 Hz, secure: the largest column that holds 20 Hz
+   (benchmarks/bench_distributed.py's ladder and criteria).
 
 The machine is shared, so nothing is asserted on times.  Every recording goes to a
 temporary directory removed at the end; every process started here is stopped by PID.
@@ -33,6 +38,7 @@ from typing import Any
 
 import zenoh
 
+from deploy.deployment import load_deployment
 from deploy.pki import Authority, issue, new_authority, write_identity, write_private
 from deploy.runconfig import scenario_params
 from deploy.scenario import Scenario, load_scenario
@@ -40,6 +46,8 @@ from deploy.supervisor import run_distributed
 from protocol.transport import ACCESS_CONTROL, free_tcp_endpoint, zenoh_config
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_distributed import print_realtime, realtime_ladder  # noqa: E402
 
 PONG = """
 import sys, threading
@@ -94,6 +102,7 @@ def lockstep(repeats: int, tmp: Path) -> list[tuple[str, list[float], list[float
 
 
 def print_lockstep(table: list[tuple[str, list[float], list[float]]], repeats: int) -> None:
+    sys.stdout.flush()
     print(f"=== 1. lockstep ticks/s, topology auto, median of {repeats} (interleaved) ===")
     print(f"{'team':38} {'TLS + ACL':>10} {'insecure':>10} {'cost':>7}   all runs (secure | insecure)")
     for title, secure, insecure in table:
@@ -213,16 +222,51 @@ def print_ping_pong(table: list[tuple[str, float, float]], rounds: int) -> None:
         print(f"{label:44} {median:7.0f} us {p99:7.0f} us")
 
 
+# --- 3. three hosts ---------------------------------------------------------------------------
+
+
+def three_hosts(repeats: int, tmp: Path) -> tuple[list[float], list[float]]:
+    scenario = replace(load_scenario("fig9-diamond-column"), duration_s=40.0)
+    deployment = load_deployment(ROOT / "deploy" / "examples" / "three-hosts-netns.toml",
+                                 [r.id for r in scenario.robots])
+    hosts: list[float] = []
+    one: list[float] = []
+    for _ in range(repeats):
+        for into, kwargs in ((hosts, {"deployment": deployment}), (one, {"topology": "router"})):
+            result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp / "h.mcap",
+                                     announce=lambda text: None, **kwargs)
+            into.append(float(result.summary["ticks"]) / float(result.summary["wall_s"]))
+            say(f"  fig9 {'3 hosts' if into is hosts else '1 host'}: {into[-1]:.0f} ticks/s")
+    return hosts, one
+
+
+def print_three_hosts(hosts: list[float], one: list[float]) -> None:
+    print(f"\n=== 3. fig9 lockstep (40 s sim), secure, topology router, median of {len(hosts)} ===")
+    print(f"three hosts (netns, a router each): {statistics.median(hosts):.0f} ticks/s  "
+          f"[{' '.join(f'{v:.0f}' for v in hosts)}]")
+    print(f"one host (loopback, one router):    {statistics.median(one):.0f} ticks/s  "
+          f"[{' '.join(f'{v:.0f}' for v in one)}]")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3, help="lockstep runs of each kind (default 3)")
     parser.add_argument("--rounds", type=int, default=3000, help="ping-pong round trips (default 3000)")
+    parser.add_argument("--sizes", type=lambda text: [int(n) for n in text.split(",")], default=[32, 48, 64, 80],
+                        metavar="N,N,...", help="the realtime ladder's team sizes (default 32,48,64,80)")
     args = parser.parse_args()
+    print(f"bench_security: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
     with tempfile.TemporaryDirectory(prefix="bench-security-") as tmp:
+        # each section is printed as soon as it is measured
         table = lockstep(args.repeats, Path(tmp))
+        print_lockstep(table, args.repeats)
         pings = ping_pong(args.rounds, Path(tmp))
-    print_lockstep(table, args.repeats)
-    print_ping_pong(pings, args.rounds)
+        print_ping_pong(pings, args.rounds)
+        if os.geteuid() == 0:
+            print_three_hosts(*three_hosts(args.repeats, Path(tmp)))
+        ladder = realtime_ladder(args.sizes, 2, Path(tmp))
+        print_realtime(ladder, 2)
+    print(f"\nload average {os.getloadavg()[0]:.2f} at the end", flush=True)
 
 
 if __name__ == "__main__":
