@@ -16,6 +16,7 @@
     start = "ssh"
     address = "10.0.0.11"           # where its router listens (ssh, manual: required)
     ssh = "robot@10.0.0.11"         # ssh: the login (default: the address)
+    python = "/opt/formations/.venv/bin/python"   # ssh, manual: the Python with this project
     robots = [0, 1]
 
 Each host has its own zenoh router (``python -m deploy.router``); the hosts'
@@ -43,7 +44,7 @@ from deploy.scenario import ScenarioError
 
 STARTS = ("netns", "ssh", "manual")
 HOST_NAME = re.compile(r"^[a-z][a-z0-9-]{0,14}$")
-HOST_KEYS = {"name", "start", "address", "ssh", "robots", "world", "recorder"}
+HOST_KEYS = {"name", "start", "address", "ssh", "python", "robots", "world", "recorder"}
 DEPLOYMENT_KEYS = {"name", "port", "address"}
 
 
@@ -57,6 +58,8 @@ class Host:
     start: str
     address: str | None = None
     ssh: str | None = None
+    python: str = "python3"
+    """The Python that imports this project on the host (ssh, manual)."""
     robots: tuple[int, ...] = ()
     world: bool = False
     recorder: bool = False
@@ -83,6 +86,9 @@ class Deployment:
 
     def uses_netns(self) -> bool:
         return any(h.start == "netns" for h in self.hosts)
+
+    def uses_manual(self) -> bool:
+        return any(h.start == "manual" for h in self.hosts)
 
 
 def _fail(path: Path, where: str, problem: str, fix: str) -> DeploymentError:
@@ -177,6 +183,11 @@ def _host(path: Path, k: int, table: Any) -> Host:
     ssh = table.get("ssh")
     if ssh is not None and (start != "ssh" or not isinstance(ssh, str)):
         raise _fail(path, f"{where}.ssh", "only for start = \"ssh\", as a string", 'write ssh = "user@host"')
+    python = table.get("python", "python3")
+    if start == "netns" and "python" in table:
+        raise _fail(path, f"{where}.python", "a netns host runs this machine's Python", "drop the python")
+    if not isinstance(python, str) or not python:
+        raise _fail(path, f"{where}.python", f"{python!r} is not a path", 'write python = "python3"')
     robots = table.get("robots", [])
     if not isinstance(robots, list) or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 0
                                                for r in robots):
@@ -187,4 +198,4 @@ def _host(path: Path, k: int, table: Any) -> Host:
         if not isinstance(value, bool):
             raise _fail(path, f"{where}.{key}", f"{value!r} is not true or false", f"write {key} = true")
         flags[key] = value
-    return Host(name, start, address, ssh, tuple(robots), flags["world"], flags["recorder"])
+    return Host(name, start, address, ssh, python, tuple(robots), flags["world"], flags["recorder"])

@@ -81,8 +81,8 @@ class Placement:
             assert self.testbed is not None
             return [*self.testbed.prefix(f"host-{host.name}"), python, "-m", module, *args, *keys]
         if host.start == "manual":
-            return (f"on host {host.name} ({self.addresses[host.name]}): copy {identity} there, then run\n"
-                    f"    python3 -m {module} {shlex.join([*args, *keys])}")
+            return (f"on host {host.name} ({self.addresses[host.name]}): copy {identity} to the same path "
+                    f"there (scp -rp), then run\n    {host.python} -m {module} {shlex.join([*args, *keys])}")
         login = host.ssh or self.addresses[host.name]
         remote = f"{REMOTE_KEYS}/{run}/{identity.name}" if identity is not None else None
         if identity is not None:  # the key goes by scp, never on a command line
@@ -91,5 +91,6 @@ class Placement:
             subprocess.run(["scp", "-o", "BatchMode=yes", "-r", "-p", "-q", str(identity),
                             f"{login}:{REMOTE_KEYS}/{run}/"], check=True, capture_output=True)
         remote_keys = ["--keys", remote] if remote is not None else []
-        return ["ssh", "-o", "BatchMode=yes", login, "--",
-                shlex.join(["python3", "-m", module, *args, *remote_keys])]
+        # -tt: the remote process gets SIGHUP when this ssh is stopped
+        return ["ssh", "-tt", "-o", "BatchMode=yes", login, "--",
+                shlex.join([host.python, "-m", module, *args, *remote_keys])]

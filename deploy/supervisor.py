@@ -43,6 +43,8 @@ from protocol.zenoh_bus import ZenohBus
 
 PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
+MANUAL_START_TIMEOUT_S = 900.0
+"""A deployment with manual hosts: the user starts their processes by hand."""
 
 
 RECORDER_IDLE = ("--idle",)
@@ -308,7 +310,8 @@ class Supervisor:
                                                         "--mode", self.mode])
         self._spawn("world", "world", [*base, "--mode", self.mode])
         expected = {"recorder", "world"} | {f"robot/{r.id}" for r in self.config.robots}
-        self._wait_alive(expected, START_TIMEOUT_S)
+        manual = self.placement is not None and self.placement.deployment.uses_manual()
+        self._wait_alive(expected, MANUAL_START_TIMEOUT_S if manual else START_TIMEOUT_S)
         for command in schedule(self.scenario):
             self.bus.publish(self.keys.team_command(), encode(command))
         self.bus.publish(self.keys.control(), encode(Control(action="start")))
