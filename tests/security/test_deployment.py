@@ -215,3 +215,61 @@ def test_a_hosts_link_cut_for_3_s_loses_its_robots_and_they_rejoin(tmp_path: Pat
         time.sleep(0.05)
     assert [p for p in pids if not _gone(p)] == []
     assert _namespaces() == before
+
+
+@NEEDS_ROOT
+@pytest.mark.multiprocess
+def test_a_manual_host_gets_its_exact_commands_and_is_waited_for(tmp_path: Path) -> None:
+    """World and recorder on a netns host; the robots on a manual host (this machine's
+    loopback), whose router and agents this test starts from the printed commands, as a user
+    would, and stops by PID."""
+    from protocol.transport import free_tcp_endpoint
+
+    port = free_tcp_endpoint().rsplit(":", 1)[1]
+    path = tmp_path / "manual.toml"
+    path.write_text(f"""
+[deployment]
+port = {port}
+[[host]]
+name = "base"
+start = "netns"
+world = true
+recorder = true
+[[host]]
+name = "hand"
+start = "manual"
+address = "127.0.0.1"
+python = "{sys.executable}"
+robots = [0, 1, 2, 3]
+""")
+    scenario = load_scenario("fig9-diamond-column")
+    deployment = load_deployment(path, [r.id for r in scenario.robots])
+    started: list[subprocess.Popen[bytes]] = []
+    shown: list[str] = []
+
+    def announce(text: str) -> None:
+        if "then run\n" in text:
+            shown.append(text)
+            command = text.split("then run\n", 1)[1].split()
+            assert command[0] == sys.executable and "--keys" in command
+            started.append(subprocess.Popen(command, cwd=ROOT, stdin=subprocess.DEVNULL,
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+    try:
+        result = run_distributed(scenario, scenario_params(scenario), mode="lockstep",
+                                 out=tmp_path / "m.mcap", deployment=deployment, announce=announce)
+    finally:
+        for process in started:
+            if process.poll() is None:
+                process.terminate()
+        for process in started:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+    assert len(shown) == 5  # the host's router and its four agents
+    assert all("on host hand (127.0.0.1)" in text for text in shown)
+    reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
+    assert read_recording(tmp_path / "m.mcap").truths == read_recording(tmp_path / "inprocess.mcap").truths
+    assert result.summary["phases"] == reference.summary["phases"]
