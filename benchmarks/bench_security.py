@@ -25,6 +25,7 @@ import argparse
 import contextlib
 import json
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -75,40 +76,61 @@ def say(text: str) -> None:
 # --- 1. lockstep ---------------------------------------------------------------------------
 
 
-def ticks_per_s(scenario: Scenario, secure: bool, out: Path) -> float:
+def cpu_s() -> float:
+    """CPU seconds of this process (the supervisor and its router) and of its reaped children
+    (every process of the runs it supervised)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def ticks_per_s(scenario: Scenario, secure: bool, out: Path) -> tuple[float, float]:
+    """(ticks per wall second, CPU milliseconds per tick over every process of the run)."""
+    before = cpu_s()
     result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
                              secure=secure, announce=lambda text: None)
+    cpu = cpu_s() - before
     with contextlib.suppress(OSError):
         out.unlink()
-    return float(result.summary["ticks"]) / float(result.summary["wall_s"])
+    ticks = float(result.summary["ticks"])
+    return ticks / float(result.summary["wall_s"]), 1000.0 * cpu / ticks
 
 
-def lockstep(repeats: int, tmp: Path) -> list[tuple[str, list[float], list[float]]]:
+Samples = list[tuple[float, float]]
+
+
+def lockstep(repeats: int, tmp: Path) -> list[tuple[str, Samples, Samples]]:
     cases = [("6 robots (fig12-hexagon, 40 s sim)", replace(load_scenario("fig12-hexagon"), duration_s=40.0)),
              ("16 robots (column-16, 20 s sim)",
               replace(load_scenario(str(ROOT / "tests" / "cases" / "column-16.toml")), duration_s=20.0))]
     table = []
     for title, scenario in cases:
-        secure: list[float] = []
-        insecure: list[float] = []
+        secure: Samples = []
+        insecure: Samples = []
         for k in range(repeats):  # interleaved: a busy spell on the machine hits both
             for flag, into in ((True, secure), (False, insecure)) if k % 2 == 0 else \
                     ((False, insecure), (True, secure)):
-                rate = ticks_per_s(scenario, flag, tmp / "run.mcap")
-                into.append(rate)
-                say(f"  {title}: {'secure' if flag else 'insecure'} {rate:.0f} ticks/s")
+                rate, cpu = ticks_per_s(scenario, flag, tmp / "run.mcap")
+                into.append((rate, cpu))
+                say(f"  {title}: {'secure' if flag else 'insecure'} {rate:.0f} ticks/s, "
+                    f"{cpu:.2f} CPU ms/tick, load {os.getloadavg()[0]:.1f}")
         table.append((title, secure, insecure))
     return table
 
 
-def print_lockstep(table: list[tuple[str, list[float], list[float]]], repeats: int) -> None:
-    sys.stdout.flush()
-    print(f"=== 1. lockstep ticks/s, topology auto, median of {repeats} (interleaved) ===")
-    print(f"{'team':38} {'TLS + ACL':>10} {'insecure':>10} {'cost':>7}   all runs (secure | insecure)")
+def print_lockstep(table: list[tuple[str, Samples, Samples]], repeats: int) -> None:
+    print(f"=== 1. lockstep, topology auto, median of {repeats} (interleaved) ===")
+    print("ticks/s: wall clock, at the machine's load; CPU ms/tick: every process of the run "
+          "(supervisor and router, world, recorder, agents), which the load does not inflate")
+    print(f"{'team':36} {'ticks/s TLS+ACL':>15} {'insecure':>9} {'cost':>6}   {'CPU ms/tick TLS+ACL':>19} "
+          f"{'insecure':>9} {'cost':>6}")
     for title, secure, insecure in table:
-        s, i = statistics.median(secure), statistics.median(insecure)
-        runs = f"{' '.join(f'{v:.0f}' for v in secure)} | {' '.join(f'{v:.0f}' for v in insecure)}"
-        print(f"{title:38} {s:10.0f} {i:10.0f} {100 * (i - s) / i:6.1f} %   {runs}")
+        rs, ri = (statistics.median(r for r, _ in x) for x in (secure, insecure))
+        cs, ci = (statistics.median(c for _, c in x) for x in (secure, insecure))
+        print(f"{title:36} {rs:15.0f} {ri:9.0f} {100 * (ri - rs) / ri:5.1f}%   {cs:19.2f} {ci:9.2f} "
+              f"{100 * (cs - ci) / ci:5.1f}%")
+        for label, runs in (("TLS+ACL", secure), ("insecure", insecure)):
+            print(f"    {label:9} " + "  ".join(f"{r:.0f}/s {c:.2f}ms" for r, c in runs))
+    sys.stdout.flush()
 
 
 # --- 2. ping-pong ----------------------------------------------------------------------------

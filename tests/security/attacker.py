@@ -20,6 +20,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -89,7 +90,8 @@ def main() -> int:
         report["sent"] = sent
         report["ticks_seen"] = latest["tick"]
         time.sleep(0.005)
-    for entity in (*watchers, token, queryable):
+    entities: list[Any] = [*watchers, token, queryable]
+    for entity in entities:
         entity.undeclare()
     session.close()  # type: ignore[no-untyped-call]
     args.report.write_text(json.dumps(report))

@@ -96,8 +96,8 @@ class Attack:
         return reports
 
 
-def _run_attacked(tmp: Path, secure: bool) -> tuple[Path, dict[str, object] | str, Attack,
-                                                   dict[str, dict[str, object]]]:
+def _run_attacked(tmp: Path, secure: bool, mode: str = "lockstep") -> tuple[
+        Path, dict[str, object] | str, Attack, dict[str, dict[str, object]]]:
     """The recording, the summary (or the supervisor's error), the attack, its reports."""
     scenario = load_scenario(SCENARIO)
     authority = new_authority() if secure else None
@@ -105,8 +105,9 @@ def _run_attacked(tmp: Path, secure: bool) -> tuple[Path, dict[str, object] | st
     out = tmp / "attacked.mcap"
     outcome: dict[str, object] | str
     try:
-        outcome = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
-                                  announce=attack.announce, secure=secure, authority=authority).summary
+        outcome = run_distributed(scenario, scenario_params(scenario), mode=mode, out=out,
+                                  announce=attack.announce, secure=secure, authority=authority,
+                                  extra_args={"world": ["--speed", "4"]} if mode == "realtime" else None).summary
     except SupervisorError as error:
         outcome = str(error)
     finally:
@@ -142,6 +143,18 @@ def test_the_attackers_change_nothing_in_a_secure_run(
     assert summary["phases"] == reference[1]["phases"]
     assert not any("robot 7" in text for text in _events(out))
     assert recording.truths[-1].malformed == 0  # not even the junk reached the world
+
+
+def test_in_realtime_the_attacked_team_converges_as_without_the_attackers(tmp_path: Path) -> None:
+    """The criteria of tests/deploy/test_realtime_converges (4x clock): each phase within 0.1 D
+    held 5 s, by 1.2 times its deadline, no collision."""
+    out, summary, _, reports = _run_attacked(tmp_path, secure=True, mode="realtime")
+    assert isinstance(summary, dict), summary
+    assert reports["robot-3"]["opened"] and int(reports["robot-3"]["sent"]) > 1000, reports  # type: ignore[call-overload]
+    assert read_recording(out).complete and summary["collisions"] == 0
+    for phase in summary["phases"]:  # type: ignore[attr-defined]
+        assert phase["converged"], phase
+        assert phase["settling_s"] <= 1.2 * phase["deadline_s"], phase
 
 
 def test_no_key_or_certificate_on_any_command_line_or_environment(tmp_path: Path) -> None:
