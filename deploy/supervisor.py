@@ -164,10 +164,12 @@ class Supervisor:
         elif testbed is not None:  # the router on the bridge, every child in its namespace
             port = free_tcp_endpoint().rsplit(":", 1)[1]
             self.endpoints = [f"{self.protocol}/{testbed.router_address}:{port}"]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own))
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
+                                             gossip=own is None))
         else:
             self.endpoints = [free_tcp_endpoint(protocol=self.protocol)]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own))
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
+                                             gossip=own is None))  # a secure run never gossips
         self.extra = extra_args or {}
         self.announce = announce or (lambda text: print(text, file=sys.stderr))
         self.children: list[Child] = []

@@ -126,13 +126,14 @@ def test_three_hosts_in_namespaces_give_the_in_process_truth(tmp_path: Path) -> 
     def announce(text: str) -> None:
         found = re.search(r"started (.+?) \(pid (\d+)\)", text)
         if found:
-            pid = int(found.group(2))
-            pids[found.group(1)] = pid
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            namespaces[found.group(1)] = argv[3].decode()  # ip netns exec NS ...
+            pids[found.group(1)] = int(found.group(2))
+
+    def progress(tick: int, total: int) -> None:  # every process is up: where is each?
+        if tick > 0 and not namespaces:
+            namespaces.update({name: os.readlink(f"/proc/{pid}/ns/net") for name, pid in pids.items()})
 
     result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "d.mcap",
-                             deployment=deployment, announce=announce)
+                             deployment=deployment, announce=announce, progress=progress)
     reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     recording = read_recording(tmp_path / "d.mcap")
     assert recording.complete and recording.truths == read_recording(tmp_path / "inprocess.mcap").truths
@@ -141,6 +142,7 @@ def test_three_hosts_in_namespaces_give_the_in_process_truth(tmp_path: Path) -> 
                for host in deployment.hosts}
     assert all(len(spaces) == 1 for spaces in by_host.values()), by_host  # a host is one namespace
     assert len(set.union(*by_host.values())) == 3  # three hosts
+    assert os.readlink("/proc/self/ns/net") not in set.union(*by_host.values())
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and not all(_gone(p) for p in pids.values()):
         time.sleep(0.05)
