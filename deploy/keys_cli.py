@@ -34,7 +34,7 @@ from deploy.pki import (
 from protocol.keys import Keys
 from protocol.transport import ACCESS_CONTROL
 
-ROLE = re.compile(r"^(supervisor|world|recorder|robot-\d+)$")
+ROLE = re.compile(r"^(supervisor|world|recorder|robot-\d+|router-[a-z][a-z0-9-]{0,14})$")
 
 
 def add_keys_parser(sub: Any) -> None:
@@ -63,7 +63,8 @@ def keys_command(args: argparse.Namespace) -> int:
         print(f"CA in {args.dir} (ca.pem, ca-key.pem: keep ca-key.pem on this machine only)")
         return 0
     if not ROLE.match(args.role):
-        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder or robot-<id>")
+        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder, robot-<id> or "
+                        "router-<host>")
     if (args.run is None) != (args.robots is None):
         raise KeysError("--run and --robots go together (the policy names the run's robots)")
     authority = load_authority(args.dir)
