@@ -238,9 +238,15 @@ class Supervisor:
         manual host (the user starts it; the supervisor waits for its liveliness)."""
         assert self.placement is not None
         identity = self.identities.directory(_role(name)) if self.identities else None
-        argv = self.placement.command(name, module, [
-            *args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
-            identity, sys.executable, self.run)
+        try:
+            argv = self.placement.command(name, module, [
+                *args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
+                identity, sys.executable, self.run)
+        except subprocess.CalledProcessError as error:  # ssh hosts: copying the identity failed
+            raise SupervisorError(f"{name}: `{' '.join(map(str, error.cmd))}` failed: "
+                                  f"{(error.stderr or b'').decode(errors='replace').strip()}") from None
+        except FileNotFoundError as error:
+            raise SupervisorError(f"{name}: {error.filename} is not installed") from None
         if isinstance(argv, str):
             self.announce(f"  {argv}")
             return None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import stat
 import subprocess
 import sys
 import time
@@ -275,3 +276,72 @@ robots = [0, 1, 2, 3]
     reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     assert read_recording(tmp_path / "m.mcap").truths == read_recording(tmp_path / "inprocess.mcap").truths
     assert result.summary["phases"] == reference.summary["phases"]
+
+
+FAKE_SSH = """#!/bin/sh
+# a stand-in for ssh on this machine: options, the login, then the remote command, run in $HOME
+while [ "${1#-}" != "$1" ]; do [ "$1" = "-o" ] && shift; shift; done
+shift  # the login
+[ "$1" = "--" ] && shift
+cd "$HOME" && exec sh -c "$*"
+"""
+FAKE_SCP = """#!/bin/sh
+# a stand-in for scp on this machine: copies SOURCE to LOGIN:DEST under $HOME
+while [ "${1#-}" != "$1" ]; do [ "$1" = "-o" ] && shift; shift; done
+cp -rp "$1" "$HOME/${2#*:}"
+"""
+
+
+@pytest.mark.multiprocess
+def test_an_ssh_host_gets_its_identities_by_scp_and_its_processes_by_ssh(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every process on one ssh host (127.0.0.2, this machine through stand-ins for ssh and
+    scp): the identities land owner-only under ~/.formations/<run>/, no key is on any command
+    line, and lockstep fig9 records the in-process truth."""
+    from protocol.transport import free_tcp_endpoint
+
+    bin_dir, home = tmp_path / "bin", tmp_path / "home"
+    bin_dir.mkdir()
+    home.mkdir()
+    for name, text in (("ssh", FAKE_SSH), ("scp", FAKE_SCP)):
+        (bin_dir / name).write_text(text)
+        (bin_dir / name).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{os.environ['PATH']}")
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))
+    port = free_tcp_endpoint().rsplit(":", 1)[1]
+    path = tmp_path / "ssh.toml"
+    path.write_text(f"""
+[deployment]
+port = {port}
+address = "127.0.0.1"
+[[host]]
+name = "far"
+start = "ssh"
+address = "127.0.0.2"
+ssh = "robot@127.0.0.2"
+python = "{sys.executable}"
+world = true
+recorder = true
+robots = [0, 1, 2, 3]
+""")
+    scenario = load_scenario("fig9-diamond-column")
+    deployment = load_deployment(path, [r.id for r in scenario.robots])
+    argvs: list[list[str]] = []
+
+    def announce(text: str) -> None:
+        found = re.search(r"\(pid (\d+)\)", text)
+        if found:
+            argvs.append(Path(f"/proc/{found.group(1)}/cmdline").read_bytes().decode().split("\0"))
+
+    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "s.mcap",
+                             deployment=deployment, announce=announce)
+    reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
+    assert read_recording(tmp_path / "s.mcap").truths == read_recording(tmp_path / "inprocess.mcap").truths
+    assert result.summary["phases"] == reference.summary["phases"]
+    runs = list((home / ".formations").iterdir())
+    assert len(runs) == 1 and stat.S_IMODE(runs[0].stat().st_mode) == 0o700
+    roles = sorted(p.name for p in runs[0].iterdir())
+    assert roles == ["recorder", "robot-0", "robot-1", "robot-2", "robot-3", "router-far", "world"]
+    assert all(stat.S_IMODE((runs[0] / r / "key.pem").stat().st_mode) == 0o600 for r in roles)
+    assert len(argvs) == 7 and all("BEGIN" not in " ".join(a) for a in argvs)
