@@ -72,7 +72,7 @@ class AgentNode:
         self._sync_links()
         # publishers declared before the run starts, so that the first tick is not also the one
         # on which every agent's routes are built (64 agents at once missed the first 0.5 s)
-        for key in (keys.state(robot_id), keys.cmd(robot_id), keys.event()):
+        for key in (keys.state(robot_id), keys.cmd(robot_id), keys.robot_event(robot_id)):
             bus.advertise(key)
         if diagnostics:  # declares the diag publisher now, so its matching status is known early
             bus.has_subscribers(keys.diag(robot_id))
@@ -90,7 +90,7 @@ class AgentNode:
     # --- wiring -----------------------------------------------------------------
 
     def _report(self, text: str) -> None:
-        self.bus.publish(self.keys.event(), encode(Event(
+        self.bus.publish(self.keys.robot_event(self.id), encode(Event(
             t_s=self._t_s, text=text, level="warning", source=f"robot {self.id}")))
 
     def _sync_links(self) -> None:
@@ -169,7 +169,7 @@ class AgentNode:
             return  # waiting for the leader's link
         self._sense = None
         if diag.event is not None:
-            self.bus.publish(self.keys.event(), encode(Event(
+            self.bus.publish(self.keys.robot_event(self.id), encode(Event(
                 t_s=sense.t_s, text=diag.event, level="warning", source=f"robot {self.id}")))
         self.bus.publish(self.keys.cmd(self.id), encode(cmd))
         if self.diagnostics and self._diag_due(sense.tick) and self.bus.has_subscribers(

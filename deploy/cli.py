@@ -12,11 +12,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agents.params import parameter_table
+from deploy.deployment import Deployment, load_deployment
+from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
+from deploy.pki import Authority, KeysError, load_authority
 from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import progress_printer, run_scenario
-from deploy.scenario import DEFAULT_SCENARIO, Override, ScenarioError, load_scenario, paper_scenarios
+from deploy.scenario import DEFAULT_SCENARIO, Override, Scenario, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
 from deploy.supervisor import SupervisorError, run_distributed
 from protocol.faults import FOREVER
@@ -184,7 +187,15 @@ def _parser() -> argparse.ArgumentParser:
                      help="every process in its own network namespace (root; iproute2, nftables), "
                           "optionally with this packet loss on every link, e.g. --netns 0.1")
     run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                     help="use the Zenoh router at ENDPOINT instead of starting one")
+                     help="use the Zenoh router at ENDPOINT instead of starting one (needs --insecure)")
+    run.add_argument("--insecure", action="store_true",
+                     help="for comparison only: no certificates, no TLS, no access control; anyone "
+                          "who reaches the router can join and forge any message (docs/security.md)")
+    run.add_argument("--deploy", type=Path, metavar="FILE",
+                     help="run over several hosts as the deployment file says (docs/deployment.md)")
+    run.add_argument("--ca", type=Path, metavar="DIR",
+                     help="sign the run's certificates with the CA of `formations keys init DIR` "
+                          "(default: a CA made for the run)")
     run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                      help="pass ARG to every agent process (repeatable)")
     run.add_argument("--world-arg", action="append", default=[], metavar="ARG",
@@ -250,6 +261,7 @@ def _parser() -> argparse.ArgumentParser:
     for name, what in PROCESSES.items():
         sub.add_parser(name, help=what[1], add_help=False)
 
+    add_keys_parser(sub)
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     layout = sub.add_parser("layout", help="write the Foxglove layout (import it in Foxglove's Layout menu)")
     layout.add_argument("--out", type=Path, default=Path("formations-layout.json"), metavar="FILE",
@@ -280,13 +292,43 @@ def _run(args: argparse.Namespace) -> int:
                             "recorder": [] if args.live is None else ["--live", str(args.live)],
                             "world": [*args.world_arg, "--speed", str(args.speed)]},
                 progress=progress_printer(scenario, args.quiet), topology=args.topology,
-                netns_loss=args.netns)
+                netns_loss=args.netns, secure=not args.insecure,
+                authority=_authority(args), deployment=_deployment(args, scenario))
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
     summary = result.summary
     print(json.dumps(summary) if args.json else render_text(summary))
     return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
+
+
+def _authority(args: argparse.Namespace) -> Authority | None:
+    """The CA of ``--ca``; with ``--insecure``, a warning that says what the run gives up."""
+    if args.insecure:
+        if args.ca is not None:
+            raise ScenarioError("--ca and --insecure contradict each other: drop one")
+        print("formations: --insecure: for comparison only; no authentication, no encryption, "
+              "no access control: anyone who reaches the router can join the run and forge any "
+              "message", file=sys.stderr)
+        return None
+    if args.connect:
+        raise ScenarioError("--connect: a secure run starts its own router; add --insecure to use "
+                            "an existing router without authentication")
+    if args.ca is None:
+        return None
+    try:
+        return load_authority(args.ca)
+    except KeysError as error:
+        raise ScenarioError(f"--ca: {error}") from None
+
+
+def _deployment(args: argparse.Namespace, scenario: Scenario) -> Deployment | None:
+    if args.deploy is None:
+        return None
+    if args.mode == "inprocess" or args.insecure or args.connect or args.netns is not None:
+        raise ScenarioError("--deploy: a deployed run is distributed and secure, with its own routers: "
+                            "drop --mode inprocess, --insecure, --connect and --netns")
+    return load_deployment(args.deploy, [r.id for r in scenario.robots])
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -356,6 +398,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _render(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "keys":
+            return keys_command(args)
         if args.command == "scenarios":
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")
@@ -371,15 +415,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
-    except (ScenarioError, RecordingError) as error:
+    except (ScenarioError, RecordingError, KeysError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (SupervisorError, NetnsError, OSError) as error:
-        print(f"formations: the run failed: {error}", file=sys.stderr)
-        return EXIT_INCOMPLETE
     except BrokenPipeError:  # e.g. `formations run --json | head`
         sys.stderr.close()
         return 0
+    except (SupervisorError, NetnsError, OSError) as error:
+        print(f"formations: the run failed: {error}", file=sys.stderr)
+        return EXIT_INCOMPLETE
     except KeyboardInterrupt:
         print("\nformations: interrupted; the recording was finished and is readable",
               file=sys.stderr)

@@ -26,7 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents.params import Params
+from deploy.deployment import Deployment
+from deploy.hosts import Placement
+from deploy.identities import RunIdentities
 from deploy.netns import NetworkNamespaces
+from deploy.pki import Authority, role_of_robot
 from deploy.report import report
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
@@ -34,12 +38,14 @@ from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
 from protocol.messages import Control, Event, WorldTick
-from protocol.transport import free_tcp_endpoint, zenoh_config
+from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
 
 PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
+MANUAL_START_TIMEOUT_S = 900.0
+"""A deployment with manual hosts: the user starts their processes by hand."""
 
 
 RECORDER_IDLE = ("--idle",)
@@ -76,6 +82,14 @@ class SupervisorError(RuntimeError):
     """A child failed or never came up; the message names it and quotes its error."""
 
 
+def _role(name: str) -> str:
+    """The role (certificate common name) of a child: ``agent 3`` -> ``robot-3``."""
+    kind, _, ident = name.partition(" ")
+    if kind == "router":
+        return f"router-{ident}"
+    return role_of_robot(int(ident)) if kind == "agent" else kind
+
+
 def _die_with_parent() -> None:
     """In the child, before exec: SIGKILL me when my parent dies."""
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -103,9 +117,14 @@ class Supervisor:
                  connect: Sequence[str] = (), paper_literal: bool = False,
                  extra_args: dict[str, list[str]] | None = None,
                  announce: Callable[[str], None] | None = None, topology: str = "auto",
-                 testbed: NetworkNamespaces | None = None) -> None:
-        self.topology = resolve_topology(topology, len(scenario.robots), testbed is not None,
+                 testbed: NetworkNamespaces | None = None, secure: bool = True,
+                 authority: Authority | None = None, deployment: Deployment | None = None) -> None:
+        self.topology = resolve_topology(topology, len(scenario.robots),
+                                         testbed is not None or deployment is not None,
                                          bool(scenario.process_faults))
+        self.placement = Placement(deployment, testbed, deployment.address) if deployment else None
+        if self.placement is not None and not secure:
+            raise SupervisorError("a deployed run is secure: drop --insecure")
         self.testbed = testbed
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
@@ -113,16 +132,35 @@ class Supervisor:
         self.config = run_config(scenario, self.run, params,
                                  {**run_metadata(scenario, mode, paper_literal),
                                   "topology": self.topology})
+        self._logs = tempfile.TemporaryDirectory(prefix="formations-")  # owner-only (mkdtemp)
+        self.identities: RunIdentities | None = None
+        if secure:
+            if connect:
+                raise SupervisorError("a secure run starts its own router: drop --connect, or add "
+                                      "--insecure to use a router without authentication")
+            hosts = ([testbed.router_address] if testbed is not None else []) if self.placement is None \
+                else self.placement.all_addresses()
+            self.identities = RunIdentities(
+                Path(self._logs.name) / "keys", self.keys, [r.id for r in scenario.robots],
+                authority, hosts=hosts,
+                routers=[_role(r) for r in self.placement.routers()] if self.placement else ())
+        own = self.identities.directory("supervisor") if self.identities else None
+        self.protocol = scheme(own)
         if connect:
             self.endpoints = list(connect)
             self.bus = ZenohBus(zenoh_config("client", connect=self.endpoints))
+        elif self.placement is not None:  # the hosts' routers link to this one
+            self.endpoints = [self.placement.supervisor_endpoint]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own, gossip=False))
         elif testbed is not None:  # the router on the bridge, every child in its namespace
             port = free_tcp_endpoint().rsplit(":", 1)[1]
-            self.endpoints = [f"tcp/{testbed.router_address}:{port}"]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
+            self.endpoints = [f"{self.protocol}/{testbed.router_address}:{port}"]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
+                                             gossip=own is None))
         else:
-            self.endpoints = [free_tcp_endpoint()]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints))
+            self.endpoints = [free_tcp_endpoint(protocol=self.protocol)]
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
+                                             gossip=own is None))  # a secure run never gossips
         self.extra = extra_args or {}
         self.announce = announce or (lambda text: print(text, file=sys.stderr))
         self.children: list[Child] = []
@@ -134,7 +172,6 @@ class Supervisor:
         self.started = False
         self._changes: list[tuple[str, bool]] = []
         self._resend_schedule = False
-        self._logs = tempfile.TemporaryDirectory(prefix="formations-")
         payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: payload)
         self.bus.watch_liveliness(self.keys.alive("**"), self._on_liveliness)
@@ -174,13 +211,39 @@ class Supervisor:
 
     # --- children -------------------------------------------------------------------
 
-    def _spawn(self, name: str, module: str, args: list[str]) -> Child:
+    def _spawn(self, name: str, module: str, args: list[str]) -> Child | None:
+        if self.placement is not None:
+            return self._spawn_placed(name, module, args)
         transport = [a for endpoint in self.endpoints for a in ("--connect", endpoint)]
+        if self.identities is not None:  # the path of its own identity, never a key
+            transport += ["--keys", str(self.identities.directory(_role(name)))]
         if self.topology == "peer":
             transport += ["--zmode", "peer", *self._mesh_links(name)]
         argv = [sys.executable, "-m", module, *args, *transport, *self.extra.get(name.split()[0], [])]
         if self.testbed is not None:
             argv = self.testbed.prefix(name) + argv
+        return self._popen(name, argv)
+
+    def _spawn_placed(self, name: str, module: str, args: list[str]) -> Child | None:
+        """A deployed run: the process on its host, a client of that host's router; None for a
+        manual host (the user starts it; the supervisor waits for its liveliness)."""
+        assert self.placement is not None
+        identity = self.identities.directory(_role(name)) if self.identities else None
+        try:
+            argv = self.placement.command(name, module, [
+                *args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
+                identity, sys.executable, self.run)
+        except subprocess.CalledProcessError as error:  # ssh hosts: copying the identity failed
+            raise SupervisorError(f"{name}: `{' '.join(map(str, error.cmd))}` failed: "
+                                  f"{(error.stderr or b'').decode(errors='replace').strip()}") from None
+        except FileNotFoundError as error:
+            raise SupervisorError(f"{name}: {error.filename} is not installed") from None
+        if isinstance(argv, str):
+            self.announce(f"  {argv}")
+            return None
+        return self._popen(name, argv)
+
+    def _popen(self, name: str, argv: list[str]) -> Child:
         log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
         with open(log_path, "wb") as log_file:
             process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log_file,
@@ -197,7 +260,7 @@ class Supervisor:
         Found by gossip instead, some pair of peers failed to link in 4 of 12 runs of 6 robots
         (each side waiting for the other), and the mesh routes only over direct links."""
         if name not in self._peer_endpoints:  # a restarted agent keeps its endpoint
-            self._peer_endpoints[name] = free_tcp_endpoint()
+            self._peer_endpoints[name] = free_tcp_endpoint(protocol=self.protocol)
         own = self._peer_endpoints[name]
         names = list(self._peer_endpoints)
         earlier = [self._peer_endpoints[other] for other in names[:names.index(name)]]
@@ -234,6 +297,8 @@ class Supervisor:
 
     def start(self) -> None:
         base = ["--run", self.run]
+        for router in self.placement.routers() if self.placement else []:
+            self._spawn(router, "deploy.router", [])
         self._spawn("recorder", "recording.process",
                     [*base, "--out", str(self.out), "--claimed", "--start-ns", str(time.time_ns()),
                      *(RECORDER_IDLE if self.mode == "lockstep" else ())])
@@ -244,7 +309,8 @@ class Supervisor:
                                                         "--mode", self.mode])
         self._spawn("world", "world", [*base, "--mode", self.mode])
         expected = {"recorder", "world"} | {f"robot/{r.id}" for r in self.config.robots}
-        self._wait_alive(expected, START_TIMEOUT_S)
+        manual = self.placement is not None and self.placement.deployment.uses_manual()
+        self._wait_alive(expected, MANUAL_START_TIMEOUT_S if manual else START_TIMEOUT_S)
         for command in schedule(self.scenario):
             self.bus.publish(self.keys.team_command(), encode(command))
         self.bus.publish(self.keys.control(), encode(Control(action="start")))
@@ -360,19 +426,25 @@ def run_distributed(
     extra_args: dict[str, list[str]] | None = None,
     progress: Callable[[int, int], None] | None = None, topology: str = "auto",
     announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
+    secure: bool = True, authority: Authority | None = None, deployment: Deployment | None = None,
+    testbed: NetworkNamespaces | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
     ``netns_loss``: run every process in its own network namespace, with that
     packet loss on every namespace's outgoing link (deploy/netns.py).
+    ``testbed``: namespaces the caller made (and removes), e.g. to cut a host's link.
+    ``secure`` (the default): every process holds a certificate of the run's CA (made for
+    the run, or signed by ``authority``), every link is mutual TLS, and the run's access
+    control polices every session (docs/security.md).
     """
     out = claim(out or default_out(scenario), suffix_if_taken=out is None)
     with ExitStack() as stack:
-        testbed = None
-        if netns_loss is not None:
-            testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss))
+        if testbed is None and (netns_loss is not None or (deployment is not None and deployment.uses_netns())):
+            testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss or 0.0))
         supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
-                                announce=announce, topology=topology, testbed=testbed)
+                                announce=announce, topology=topology, testbed=testbed,
+                                secure=secure, authority=authority, deployment=deployment)
         try:
             with sigterm_exits():
                 supervisor.start()

@@ -114,7 +114,7 @@ class WorldNode:
                 self.after_cmd()
 
     def _report(self, text: str) -> None:
-        self.bus.publish(self.keys.event(), encode(Event(
+        self.bus.publish(self.keys.world_event(), encode(Event(
             t_s=self.t_s, text=text, level="warning", source="world")))
 
     def on_command(self, key: str, payload: bytes) -> None:

@@ -1,0 +1,121 @@
+"""Who may say what (design.md 3.1), as zenoh's ``access_control`` configuration.
+
+Default deny.  Subjects are the common names of the run's certificates
+(deploy/pki.py).  zenoh enforces the policy in the session that receives a
+message, so every session of a run carries the same policy: the router and
+every peer of a mesh alike.
+
+Ingress, per role:
+
+- ``robot-<id>`` puts ``robot/<id>/{state,cmd,diag,event}`` and declares the token
+  ``alive/robot/<id>``; it subscribes to its own ``sense``, to any robot's
+  ``state`` (its leader changes), to ``team/command`` and ``run/control``, watches
+  ``alive/robot/*``, queries ``run/config``.
+- ``world`` puts ``world/tick``, ``world/truth``, ``world/map``, ``world/event``, ``robot/*/sense`` and
+  ``run/control`` (its hold and its end), declares ``alive/world``; it subscribes
+  to ``robot/*/cmd``, ``team/command``, ``run/control``.
+- ``recorder`` declares ``alive/recorder`` and subscribes to everything of the run.
+- ``supervisor`` is the run's router: it forwards what the others may say, and
+  itself says ``team/command``, ``run/control`` (start, go), ``run/event`` and
+  answers ``run/config``.  Its session polices every client's and peer's
+  ingress, so what it forwards has passed the policy.
+
+Egress is allowed to every member of the run (only they can connect), on the
+run's keys only.
+
+Puts and tokens, the messages of every tick, are matched against exact keys
+(zenoh matches those faster than wildcards); declarations and queries, made once,
+against the run's wildcard.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from deploy.pki import role_of_robot
+from protocol.keys import Keys
+
+LIVELINESS_WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
+SAYING = ["put", "liveliness_token"]
+DECLARING = ["delete", "declare_subscriber", "query", "declare_queryable", "reply",
+             "declare_liveliness_subscriber", "liveliness_query"]
+
+
+def _rule(rule_id: str, messages: Sequence[str], key_exprs: Sequence[str], flow: str = "ingress") -> dict[str, Any]:
+    return {"id": rule_id, "messages": list(messages), "flows": [flow], "permission": "allow",
+            "key_exprs": list(key_exprs)}
+
+
+def _common(keys: Keys, rid: str) -> list[dict[str, Any]]:
+    """What every process of the run does: fetch the configuration, watch liveliness."""
+    return [
+        _rule(f"{rid}-config", ["query"], [keys.run_config()]),
+        _rule(f"{rid}-watch", LIVELINESS_WATCH, [keys.alive("**")]),
+        _rule(f"{rid}-replies", ["reply"], [keys.alive("**")]),
+    ]
+
+
+def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
+    rid = role_of_robot(robot)
+    return [
+        _rule(f"{rid}-says", ["put"], [keys.state(robot), keys.cmd(robot), keys.diag(robot),
+                                       keys.robot_event(robot)]),
+        _rule(f"{rid}-token", ["liveliness_token"], [keys.alive("robot", robot)]),
+        _rule(f"{rid}-hears", ["declare_subscriber"], [
+            keys.sense(robot), keys.state("*"), keys.team_command(), keys.control()]),
+        *_common(keys, rid),
+    ]
+
+
+def world_rules(keys: Keys, robots: Sequence[int]) -> list[dict[str, Any]]:
+    return [
+        _rule("world-says", ["put"], [keys.tick(), keys.truth(), keys.world_map(), keys.control(),
+                                      keys.world_event(), *map(keys.sense, robots)]),
+        _rule("world-token", ["liveliness_token"], [keys.alive("world")]),
+        _rule("world-hears", ["declare_subscriber"], [keys.cmd_all(), keys.team_command(), keys.control()]),
+        *_common(keys, "world"),
+    ]
+
+
+def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
+    return [
+        _rule("recorder-token", ["liveliness_token"], [keys.alive("recorder")]),
+        _rule("recorder-hears", ["declare_subscriber"], [keys.everything()]),
+        *_common(keys, "recorder"),
+    ]
+
+
+def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
+    """Every key that is put or declared as a token in a run with these robots."""
+    per_robot = [f(r) for r in robots for f in (keys.sense, keys.state, keys.cmd, keys.diag,
+                                                  keys.robot_event, lambda r: keys.alive("robot", r))]
+    return [keys.tick(), keys.truth(), keys.world_map(), keys.team_command(), keys.control(),
+            keys.event(), keys.world_event(), keys.alive("world"), keys.alive("recorder"), *per_robot]
+
+
+def relay_rules(rid: str, keys: Keys, robots: Sequence[int], flow: str = "ingress") -> list[dict[str, Any]]:
+    """Everything of the run: what a router forwards (and what members may be sent)."""
+    return [_rule(f"{rid}-says", SAYING, spoken(keys, robots), flow),
+            _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow)]
+
+
+def access_control(keys: Keys, robots: Sequence[int], routers: Sequence[str] = ()) -> dict[str, Any]:
+    """The run's zenoh ``access_control`` object: the same in every session of the run.
+    ``routers``: the roles of the hosts' routers of a deployed run, which relay like the
+    supervisor's."""
+    by_role: dict[str, list[dict[str, Any]]] = {
+        "supervisor": relay_rules("supervisor", keys, robots),
+        **{router: relay_rules(router, keys, robots) for router in routers},
+        "world": world_rules(keys, robots),
+        "recorder": recorder_rules(keys), **{role_of_robot(r): robot_rules(keys, r) for r in robots}}
+    members = list(by_role)
+    egress = relay_rules("members-egress", keys, robots, flow="egress")
+    rules = [*egress, *(rule for role_rules in by_role.values() for rule in role_rules)]
+    subjects = [{"id": role, "cert_common_names": [role]} for role in members]
+    subjects.append({"id": "members", "cert_common_names": members})
+    policies = [{"id": f"{role}-policy", "rules": [r["id"] for r in role_rules], "subjects": [role]}
+                for role, role_rules in by_role.items()]
+    policies.append({"id": "members-policy", "rules": [r["id"] for r in egress], "subjects": ["members"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
