@@ -43,8 +43,10 @@ def test_a_forged_end_makes_the_run_incomplete(tmp_path: Path, capsys: pytest.Ca
     forger.start()
     out = tmp_path / "forged.mcap"
     try:
+        # insecure, so that the forger gets in: the summary's honesty is under test here (a secure
+        # run admits no forger at all: tests/security/test_attacks.py)
         result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
-                                 connect=[endpoint], topology="router")
+                                 connect=[endpoint], topology="router", secure=False)
     finally:
         stop.set()
         reached.set()
