@@ -306,6 +306,7 @@ def distributed(scenario: Scenario, out: Path, *, mode: str = "lockstep", topolo
     deadline = 120.0 + 2.0 * len(scenario.robots) + 3.0 * scenario.duration_s
     watch = Watch(stall_s=stall_s, deadline_s=deadline, memory=memory, interval_s=1.0 if memory else 0.25)
     run = DistRun()
+    out.unlink(missing_ok=True)  # the benchmark's scratch file: a recording is never overwritten
     called = time.perf_counter()
     try:
         result = run_distributed(scenario, scenario_params(scenario), mode=mode, out=out, topology=topology,
@@ -348,6 +349,7 @@ def lockstep_table(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -
         for k in range(repeats):
             say(f"  {title}: repeat {k + 1}/{repeats}")
             for row, record in ((rows[0], False), (rows[1], True)):
+                (tmp / "inprocess.mcap").unlink(missing_ok=True)  # recordings are never overwritten
                 result = run_scenario(scenario, params, mode="inprocess", record=record,
                                       out=tmp / "inprocess.mcap" if record else None)
                 row.inprocess.append(result.summary["ticks"] / result.summary["wall_s"])

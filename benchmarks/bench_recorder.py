@@ -70,6 +70,7 @@ def measure(scenario: Scenario, repeats: int, folder: Path) -> Measured:
     out = folder / f"{scenario.name}.mcap"
     for _ in range(repeats):
         for record in (False, True):
+            out.unlink(missing_ok=True)  # a recording is never overwritten: the scratch file goes first
             started = time.perf_counter()
             result = run_scenario(scenario, params, mode="inprocess", record=record,
                                   out=out if record else None)
