@@ -283,7 +283,7 @@ FAKE_SSH = """#!/bin/sh
 while [ "${1#-}" != "$1" ]; do [ "$1" = "-o" ] && shift; shift; done
 shift  # the login
 [ "$1" = "--" ] && shift
-cd "$HOME" && exec sh -c "$*"
+cd "$HOME" && exec sh -c "exec $*"
 """
 FAKE_SCP = """#!/bin/sh
 # a stand-in for scp on this machine: copies SOURCE to LOGIN:DEST under $HOME
@@ -345,3 +345,20 @@ robots = [0, 1, 2, 3]
     assert roles == ["recorder", "robot-0", "robot-1", "robot-2", "robot-3", "router-far", "world"]
     assert all(stat.S_IMODE((runs[0] / r / "key.pem").stat().st_mode) == 0o600 for r in roles)
     assert len(argvs) == 7 and all("BEGIN" not in " ".join(a) for a in argvs)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _left(runs[0].name):
+        time.sleep(0.05)
+    assert _left(runs[0].name) == []  # the host's router too
+
+
+def _left(run: str) -> list[int]:
+    """PIDs of live processes whose command line names ``run``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                if run.encode() in (proc / "cmdline").read_bytes() and not _gone(int(proc.name)):
+                    found.append(int(proc.name))
+            except OSError:
+                pass
+    return found
