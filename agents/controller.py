@@ -84,6 +84,8 @@ class FormationDrive:
     direction: float
     speed: float
     attractors: tuple[tuple[float, float], ...] = ()
+    to_place: float = math.inf
+    """How far a column/oblique follower is from its desired place (m); inf otherwise."""
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
@@ -127,17 +129,20 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
             gain = p.k_oblique
         else:
             tx, ty, d_desired, gain = j.x, j.y, relation.d, p.k_col
+        to_place = dyn.distance_to_place(obs.x, obs.y, tx, ty, j.phi, d_desired + obs.radius + j.radius)
         if p.c7_give_way:
             lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
                 return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0,
-                                      ((gain, j.phi),))
+                                      ((gain, j.phi),), to_place)
         direction = dyn.bearing(obs.x, obs.y, tx, ty)
         rate = (dyn.oblique_rate if relation.kind == "oblique" else dyn.column_rate)(
             obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
         speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
         attractors = ((gain, direction),)
+        return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors,
+                              to_place)
     return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 
 
@@ -184,6 +189,8 @@ def decide(
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
+        if p.c8_clear_path and not dyn.in_the_way(d_s, drive.to_place, p.clear_margin):
+            continue  # C8: beyond the follower's own place, a force-let only
         obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
             yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
         d_min = min(d_min, d_s)
