@@ -7,6 +7,7 @@ samples go in; the turn rate and the next path velocity come out.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -14,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import dynamics as dyn
+from agents.formations import desired_position
 from agents.params import Params
 from agents.sensing import predicted_disc_readings
 from protocol.messages import Relation
@@ -84,8 +86,6 @@ class FormationDrive:
     direction: float
     speed: float
     attractors: tuple[tuple[float, float], ...] = ()
-    to_place: float = math.inf
-    """How far a column/oblique follower is from its desired place (m); inf otherwise."""
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
@@ -129,20 +129,17 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
             gain = p.k_oblique
         else:
             tx, ty, d_desired, gain = j.x, j.y, relation.d, p.k_col
-        to_place = dyn.distance_to_place(obs.x, obs.y, tx, ty, j.phi, d_desired + obs.radius + j.radius)
         if p.c7_give_way:
             lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
                 return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0,
-                                      ((gain, j.phi),), to_place)
+                                      ((gain, j.phi),))
         direction = dyn.bearing(obs.x, obs.y, tx, ty)
         rate = (dyn.oblique_rate if relation.kind == "oblique" else dyn.column_rate)(
             obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
         speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
         attractors = ((gain, direction),)
-        return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors,
-                              to_place)
     return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 
 
@@ -157,11 +154,58 @@ def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np
     return result
 
 
+def teammate_places(
+    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]]
+) -> list[tuple[float, float, float]]:
+    """(x, y, R) of the desired places this robot can place: those of the team-mates that
+    share its leader (from the leader's pose) and of its own followers (from its own pose)."""
+    j = obs.leader
+    places = []
+    for mate, radius in team:
+        if mate.robot == relation.robot or mate.kind is None or mate.leader is None:
+            continue
+        if j is not None and mate.leader == relation.leader:
+            places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
+        elif mate.leader == relation.robot:
+            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius),
+                           radius))
+    return places
+
+
+def teammate_mask(
+    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]],
+    sensors: SensorModel, p: Params,
+) -> NDArray[np.bool_]:
+    """Correction C8: sensors whose return a team-mate at its desired place explains, where
+    that place is clear of the straight path to this follower's own place p_i* (section 6).
+
+    Such a return is a team-mate in formation beside the path, not an obstruction of it:
+    it keeps its force-let (eq. 11) but does not put the follower in the obstacle regime
+    (eqs. 15-16), whose speed d_min / T_2c,obs would otherwise hold it at about v_j,
+    short of its place, while the team-mates sit at 0.4 m.
+    """
+    cleared = np.zeros(len(sensors.zeta), dtype=bool)
+    j = obs.leader
+    if j is None:
+        return cleared
+    px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+    for x_k, y_k, r_k in teammate_places(obs, relation, team):
+        if dyn.segment_distance(x_k, y_k, obs.x, obs.y, px, py) < obs.radius + r_k:
+            continue  # the team-mate's place is in the way
+        predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets,
+                                            x_k, y_k, r_k)
+        cleared |= np.abs(obs.ir_m - predicted) <= p.place_tolerance
+    return cleared
+
+
 def decide(
     obs: Observation, relation: Relation, sensors: SensorModel, p: Params,
-    xi_heading: float, xi_velocity: float,
+    xi_heading: float, xi_velocity: float, team: Sequence[tuple[Relation, float]] = (),
 ) -> Decision:
-    """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick."""
+    """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick.
+
+    ``team`` lists (relation, radius) of every robot: correction C8 uses it.
+    """
     sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
     masked = 0
     if (sensed and p.c1_leader_masking and relation.kind in ("column", "oblique")
@@ -183,14 +227,17 @@ def decide(
     obstructed = False
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
+    cleared = (teammate_mask(obs, relation, team, sensors, p)
+               if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
+               else None)
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
         lambda_s = dyn.obstacle_strength(d_s, p.beta1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
-        if p.c8_clear_path and not dyn.in_the_way(d_s, drive.to_place, p.clear_margin):
-            continue  # C8: beyond the follower's own place, a force-let only
+        if cleared is not None and cleared[s]:
+            continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
             yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
         d_min = min(d_min, d_s)

@@ -223,19 +223,12 @@ def direction_obstructed(psi_formation: float, psi_s: float, sigma_s: float) -> 
     return abs(wrap(psi_formation - psi_s)) < sigma_s
 
 
-def distance_to_place(
-    x_i: float, y_i: float, x_t: float, y_t: float, phi_j: float, centre_distance: float
-) -> float:
-    """|p_i - p_i*| with the place p_i* = p_t - D h_j behind the (virtual) leader p_t (section 6)."""
-    return math.hypot(x_t - centre_distance * math.cos(phi_j) - x_i,
-                      y_t - centre_distance * math.sin(phi_j) - y_i)
-
-
-def in_the_way(d_s: float, to_place: float, margin: float) -> bool:
-    """Correction C8: a return counts for the obstacle regime (eqs. 15-16) only while it is
-    nearer than the follower's own place plus ``margin``; what lies beyond the place is
-    a team-mate in its own place or an obstacle the formation passes, not the path's end."""
-    return d_s < to_place + margin
+def segment_distance(x: float, y: float, x_a: float, y_a: float, x_b: float, y_b: float) -> float:
+    """Distance from the point (x, y) to the segment from (x_a, y_a) to (x_b, y_b)."""
+    ux, uy = x_b - x_a, y_b - y_a
+    length2 = ux * ux + uy * uy
+    t = 0.0 if length2 == 0 else clamp(((x - x_a) * ux + (y - y_a) * uy) / length2, 0.0, 1.0)
+    return math.hypot(x - x_a - t * ux, y - y_a - t * uy)
 
 
 def obstacle_speed(d_min: float, t2c_obs: float) -> float:

@@ -347,7 +347,8 @@ class AgentNode:
                           np.asarray(sense.ir_m, dtype=float), sense.target, leader)
         xi_heading, xi_velocity = self.rng.standard_normal(2)
         decision = decide(obs, relation, self.sensors, self.params,
-                          float(xi_heading), float(xi_velocity))
+                          float(xi_heading), float(xi_velocity),
+                          [(r, self.radii[r.robot]) for r in self.team.values()])
         self.v = decision.v_next
         self.bus.publish(self.keys.cmd(self.id), encode(Cmd(
             tick=sense.tick, robot=self.id, v=decision.v_next, omega=decision.omega)))

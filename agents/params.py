@@ -23,7 +23,7 @@ CORRECTIONS = (
     "c5_continuous_column_speed",
     "c6_yielding",
     "c7_give_way",
-    "c8_clear_path",
+    "c8_teammate_places",
 )
 
 
@@ -65,8 +65,8 @@ class Params:
     c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
     c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
-    c8_clear_path: bool = _p(True, "C8", "", "a column/oblique follower ignores, for its speed (eqs. 15-16), returns beyond its own place")
-    clear_margin: float = _p(0.1, "d_clear", "m", "C8: a return counts while nearer than the place's distance plus this")
+    c8_teammate_places: bool = _p(True, "C8", "", "a column/oblique follower's speed ignores returns explained by team-mates at their places off its path")
+    place_tolerance: float = _p(0.05, "epsilon_place", "m", "C8: tolerance of the predicted hit on a team-mate at its place")
 
     def __post_init__(self) -> None:
         for name in ("leader_timeout_s", "diag_period_s", "dt", "k_line", "mu", "k_col", "k_oblique",
@@ -74,7 +74,7 @@ class Params:
             if not getattr(self, name) > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
         for name in ("q_heading", "q_velocity", "beta1", "lambda_tar", "v_cruise", "arrive_radius",
-                     "mask_tolerance", "give_way_fraction", "clear_margin", "delta_psi"):
+                     "mask_tolerance", "give_way_fraction", "place_tolerance", "delta_psi"):
             if not getattr(self, name) >= 0:  # also rejects NaN
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
         if not math.isfinite(self.v_min):

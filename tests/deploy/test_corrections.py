@@ -1,4 +1,4 @@
-"""Corrections C1-C7 (design.md 5.1): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C8 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from agents.controller import LeaderState, Observation, SensorModel, decide
 from agents.params import Params
-from agents.sensing import ray_offsets
+from agents.sensing import predicted_disc_readings, ray_offsets
 from protocol.messages import Relation, SensorSpec
 from tests.conftest import run_case
 
@@ -113,6 +114,54 @@ def test_c7_give_way_lets_fig9_switch_to_column() -> None:
     assert not without.summary["phases"][2]["converged"]
     corrected = run_case("fig9-diamond-column")
     assert corrected.summary["phases"][2]["on_time"]
+
+
+@pytest.mark.parametrize("name", ["c8-diamond-tight", "c8-star-a-tight"])
+def test_c8_teammate_places(name: str) -> None:
+    # robot 3 passes between robots 1 and 2 to its place; their bodies hold it in the
+    # obstacle regime at about v_j, short of its place, unless C8 clears them
+    literal = run_case(name, paper_literal=True)
+    without = run_case(name, c8_teammate_places=False)
+    for run in (literal, without):
+        assert not run.phase()["on_time"], run.phase()
+    assert without.phase()["final_error_m"] > 0.05  # robot 3 short of its place
+    corrected = run_case(name)
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+
+
+def test_c8_clears_a_teammate_beside_the_path_only() -> None:
+    # robot 3 (column 0, gap 0.507) 0.14 m behind its place in a d = 0.3 diamond; robot 1
+    # at its place ahead on the left: the 18 deg sensor's edge ray returns it at about 0.4 m
+    sensors = _sensors()
+    p = Params()
+    leader = LeaderState(x=0.0, y=0.0, phi=0.0, v=0.2, radius=0.1)
+    team = [(Relation(robot=0), 0.1),
+            (Relation(robot=1, leader=0, kind="oblique", d=0.3, theta=math.pi / 4), 0.1),
+            (Relation(robot=2, leader=0, kind="oblique", d=0.3, theta=-math.pi / 4), 0.1),
+            (Relation(robot=3, leader=0, kind="column", d=0.507), 0.1)]
+    relation = team[3][0]
+    mate = (-0.5 * math.cos(math.pi / 4), 0.5 * math.sin(math.pi / 4))
+    x, phi = -0.707 - 0.14, 0.0
+    ir = predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, *mate, 0.1)
+    ir = np.minimum(ir, sensors.range_m)
+    obs = Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir, target=None, leader=leader)
+    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}),
+                     0.0, 0.0, team)
+    corrected = decide(obs, relation, sensors, p, 0.0, 0.0, team)
+    assert without.regime == "obstacle" and without.v_d < 0.21  # d_min / T_2c,obs: about v_j
+    # formation speed v_j + 0.14 / T_2c (eq. 17 with C5): it closes on its place
+    assert corrected.regime == "formation" and math.isclose(corrected.v_d, 0.27, abs_tol=0.01)
+    assert corrected.f_obstacles == without.f_obstacles  # the force-lets stay
+    # a team-mate whose place lies on the path (robot 1 in column at 0.75 m, between
+    # robot 3 and its place) is kept: its return holds robot 3 in the obstacle regime
+    on_path = [*team[:1], (Relation(robot=1, leader=0, kind="column", d=0.75), 0.1), *team[2:]]
+    x = -1.3
+    ir_on = np.minimum(predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, -0.95, 0.0, 0.1),
+                       sensors.range_m)
+    blocked = decide(Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir_on, target=None,
+                                 leader=leader), relation, sensors, p, 0.0, 0.0, on_path)
+    assert blocked.regime == "obstacle"
 
 
 def test_paper_literal_fails_every_paper_scenario_somewhere() -> None:
