@@ -116,7 +116,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument("--duration", type=float, metavar="S", help="override the run's length (s)")
     run.add_argument("--paper-literal", action="store_true",
-                     help="turn the corrections C1-C6 off: the equations exactly as written")
+                     help="turn the corrections C1-C8 off: the equations exactly as written")
     run.add_argument("--set", type=_override, action="append", default=[], metavar="NAME=VALUE",
                      help="override a parameter (see `formations params`); repeatable")
     run.add_argument("--out", type=Path, metavar="RUN.mcap",
@@ -169,6 +169,30 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    at = sub.add_parser("atlas", help="generate families of cases and run them in parallel",
+                        description="Families of generated cases (docs/atlas.md), run in-process "
+                                    "in parallel; write atlas.csv, atlas.md, the failing cases as "
+                                    "TOML and two pictures.")
+    at.add_argument("--families", type=lambda t: t.split(","), metavar="F,...",
+                    default=["free", "switch", "turn", "stars", "obstacles"],
+                    help="free, switch, turn, stars, obstacles (default: all)")
+    at.add_argument("--cases", type=int, default=20, metavar="N", help="cases per family (default 20)")
+    at.add_argument("--seed", type=int, default=1, help="the atlas seed (default 1)")
+    at.add_argument("--box", type=float, default=4.0, metavar="M",
+                    help="side of the start box (default 4 m)")
+    at.add_argument("--density", type=float, default=0.03, metavar="F",
+                    help="obstacles: fraction of the area covered (default 0.03)")
+    at.add_argument("--max-team", type=int, default=16, metavar="N", help="largest team (default 16)")
+    at.add_argument("--compare", action="store_true", help="also run every case --paper-literal")
+    at.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default 2)")
+    at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
+    at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
+    at.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    at.add_argument("--drop", type=float, default=0.0, metavar="P", help="link drop probability")
+    at.add_argument("--latency", type=float, default=0.0, metavar="N", help="link latency (ticks)")
+    at.add_argument("--compensate", action="store_true",
+                    help="followers extrapolate their leader's state over its age")
 
     for name, what in PROCESSES.items():
         sub.add_parser(name, help=what[1], add_help=False)
@@ -276,6 +300,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _render(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "atlas":
+            from deploy import atlas
+            faults = (FaultRule(drop=args.drop, latency=args.latency),) if (
+                args.drop or args.latency) else ()
+            return atlas.main(args, faults)
         if args.command == "scenarios":
             for name in paper_scenarios():
                 print(f"{name:24} {load_scenario(name).description}")
