@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.formations import CATALOGUE
+from agents.formations import CATALOGUE, validate_team
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import Scenario, parse_scenario, place
@@ -135,9 +135,28 @@ def _circles(rng: np.random.Generator, region: tuple[float, float, float, float]
     return circles
 
 
-def _formation(rng: np.random.Generator, names: Sequence[str], max_team: int) -> tuple[str, int]:
-    name = str(rng.choice([f for f in names if SMALLEST_TEAM[f] <= max_team]))
-    return name, int(rng.integers(SMALLEST_TEAM[name], max_team + 1))
+def _formation(rng: np.random.Generator, names: Sequence[str],
+               max_team: int) -> tuple[str, int, float, list[Relation]]:
+    """A formation, a team size and a gap d whose geometry the scenario format accepts
+    (star-b's obliques need d of about 0.45 m or more: smaller gaps are drawn again)."""
+    while True:
+        d = round(float(rng.uniform(0.3, 1.0)), 3)
+        name = str(rng.choice([f for f in names if SMALLEST_TEAM[f] <= max_team]))
+        n = int(rng.integers(SMALLEST_TEAM[name], max_team + 1))
+        relations = CATALOGUE[name](n, d, RADIUS)
+        try:
+            validate_team(relations, dict.fromkeys(range(n), RADIUS))
+        except ValueError:
+            continue
+        return name, n, d, relations
+
+
+def _valid(relations: Sequence[Relation]) -> bool:
+    try:
+        validate_team(relations, {r.robot: RADIUS for r in relations})
+    except ValueError:
+        return False
+    return True
 
 
 def _phase(at_s: float, deadline: float, formation: str | None = None, d: float | None = None,
@@ -156,10 +175,8 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
     """One case of a family, drawn from (atlas_seed, family, index) alone."""
     rng = np.random.default_rng([atlas_seed, FAMILIES.index(family), index])
     seed = int(rng.integers(1, 2**31 - 1))
-    d = round(float(rng.uniform(0.3, 1.0)), 3)
     names = list(CATALOGUE) if family != "stars" else ["diamond", "star-a", "star-b", "hexagon"]
-    formation, n = _formation(rng, names, max_team)
-    relations = CATALOGUE[formation](n, d, RADIUS)
+    formation, n, d, relations = _formation(rng, names, max_team)
     team_toml: list[str]
     phases: list[str] = []
     circles: list[tuple[float, float, float]] = []
@@ -196,7 +213,8 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
             to, new_relations = formation, relations
             at = 0.0
         else:
-            others = [f for f in CATALOGUE if f != formation and SMALLEST_TEAM[f] <= n]
+            others = [f for f in CATALOGUE if f != formation and SMALLEST_TEAM[f] <= n
+                      and _valid(CATALOGUE[f](n, d, RADIUS))]
             to = str(rng.choice(others))
             new_relations = CATALOGUE[to](n, d, RADIUS)
             phases.append(_phase(0, 15.0, formation, d))
@@ -262,8 +280,12 @@ def run_atlas(
     failed = 0
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(run_case, c, v, faults, compensate) for c, v in todo]
+        named = {future: f"{c.name} ({v})" for future, (c, v) in zip(futures, todo, strict=True)}
         for done, future in enumerate(as_completed(futures), 1):
-            outcome = future.result()
+            try:
+                outcome = future.result()
+            except Exception as error:
+                raise RuntimeError(f"atlas case {named[future]} raised {error!r}") from error
             outcomes.append(outcome)
             failed += not outcome.converged or outcome.collisions > 0
             if not quiet:

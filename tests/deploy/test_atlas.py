@@ -1,0 +1,94 @@
+"""The atlas (docs/atlas.md): generated cases, their geometric deadlines, and a small fixed atlas."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.formations import CATALOGUE
+from deploy.atlas import FAMILIES, Outcome, deadline_s, make_atlas, make_case, run_case, write_results
+from deploy.cli import main
+from deploy.scenario import parse_scenario
+
+# the CI atlas: three cases per family, teams of 3-6, obstacles covering 1 % of the field
+CI_ATLAS = make_atlas(FAMILIES, 3, atlas_seed=1, density=0.01, max_team=6)
+KNOWN_FAILURES = {
+    "atlas-free-001": "star-a, 6 robots from a random start: robot 1 starts on robot 2's side "
+                      "and never crosses the column 0-3-4-5 (held in the obstacle regime beside "
+                      "robot 3); robot 2 is blocked behind it",
+}
+
+
+def test_a_case_is_drawn_from_its_seed_alone() -> None:
+    assert make_case("free", 7, 3).text == make_case("free", 7, 3).text
+    assert make_case("free", 7, 3).text != make_case("free", 8, 3).text
+    assert make_case("free", 7, 3).text != make_case("free", 7, 4).text
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_generated_cases_are_valid_scenarios_without_overlap(family: str) -> None:
+    for index in range(20):
+        case = make_case(family, index, 5)
+        scenario = parse_scenario(case.text)
+        assert 3 <= len(scenario.robots) <= 16
+        assert 0.3 <= case.d <= 1.0
+        xy = np.array([(r.x, r.y) for r in scenario.robots])
+        gaps = np.hypot(*(xy[:, None] - xy[None, :]).transpose(2, 0, 1)) + np.eye(len(xy)) * 9
+        assert gaps.min() >= 0.2, case.name  # no two bodies overlap
+        for x, y, r in scenario.world.circles:
+            assert np.hypot(xy[:, 0] - x, xy[:, 1] - y).min() > r + 0.1, case.name
+        assert scenario.duration_s >= scenario.phases[-1].at_s + case.deadline_s
+
+
+def test_every_formation_and_team_size_appears() -> None:
+    cases = [make_case(f, i, 1) for f in FAMILIES for i in range(60)]
+    shapes = {c.formation.split(" ")[0] for c in cases}
+    assert set(CATALOGUE) <= shapes
+    assert {c.team for c in cases} == set(range(3, 17))
+    assert sum(c.obstacles > 0 for c in cases if c.family == "obstacles") == 60
+
+
+def test_deadline_grows_with_the_distance_to_the_places_and_the_tree() -> None:
+    column = CATALOGUE["column"](4, 0.5, 0.1)
+    # 20 s + 1.5 x 2 m / (0.3 - 0.2) m/s + 2 s x 3 levels
+    assert math.isclose(deadline_s([0.5, 2.0, 1.0], column), 20 + 30 + 6)
+    diamond = CATALOGUE["diamond"](4, 0.5, 0.1)
+    assert math.isclose(deadline_s([2.0], diamond), 20 + 30 + 2)
+
+
+@pytest.mark.parametrize("case", CI_ATLAS, ids=[c.name for c in CI_ATLAS])
+def test_ci_atlas_converges_on_time_without_contact(case: object, request: pytest.FixtureRequest) -> None:
+    from deploy.atlas import Case
+
+    assert isinstance(case, Case)
+    if case.name in KNOWN_FAILURES:
+        request.applymarker(pytest.mark.xfail(reason=KNOWN_FAILURES[case.name], strict=True))
+    outcome = run_case(case, "corrected")
+    assert outcome.collisions == 0, outcome
+    assert outcome.converged, outcome
+
+
+def _outcome(family: str, variant: str, converged: bool, d: float, team: int) -> Outcome:
+    return Outcome(family, f"atlas-{family}-000", 1, variant, "line", team, d, 0, 30.0, converged,
+                   12.0 if converged else math.nan, 0.02, 0, 0.3, 1.0)
+
+
+def test_results_table_and_csv(tmp_path: Path) -> None:
+    case = make_case("free", 0, 1)
+    outcomes = [_outcome("free", "corrected", True, 0.4, 3), _outcome("free", "literal", False, 0.4, 3)]
+    outcomes = [Outcome(**{**o.__dict__, "case": case.name}) for o in outcomes]
+    paths = write_results([case], outcomes, tmp_path, "header", pictures=False)
+    table = (tmp_path / "atlas.md").read_text()
+    assert "| free | corrected | 1 | 100.0% | 12.0 | 12.0 |" in table
+    assert "| free | literal | 1 | 0.0% | - | - |" in table
+    assert (tmp_path / "atlas.csv").read_text().count("\n") == 3
+    assert not (tmp_path / "failing").exists()  # only a failing corrected case is written out
+    assert [p.name for p in paths] == ["atlas.csv", "atlas.md"]
+
+
+def test_cli_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["atlas", "--families", "free,forest"]) == 2
+    assert "unknown family 'forest'" in capsys.readouterr().err
