@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
-Defaults are design.md section 5.1's constants that worked, with the six
-corrections C1-C6 on.  ``paper_literal`` turns the corrections off.
+Defaults are design.md section 5.1's constants that worked, with the
+corrections C1-C8 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -65,8 +65,10 @@ class Params:
     c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
     c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
-    c8_teammate_places: bool = _p(True, "C8", "", "a column/oblique follower's speed ignores returns explained by team-mates at their places off its path")
-    place_tolerance: float = _p(0.05, "epsilon_place", "m", "C8: tolerance of the predicted hit on a team-mate at its place")
+    c8_teammate_places: bool = _p(True, "C8", "",
+                                  "column/oblique speed ignores team-mates at their places off its path")
+    place_tolerance: float = _p(0.05, "epsilon_place", "m",
+                                "C8: tolerance of the predicted hit on a team-mate at its place")
 
     def __post_init__(self) -> None:
         for name in ("leader_timeout_s", "diag_period_s", "dt", "k_line", "mu", "k_col", "k_oblique",
@@ -83,7 +85,7 @@ class Params:
             raise ValueError(f"v_min {self.v_min} must not exceed v_max {self.v_max}")
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C6 off (the paper as written)."""
+        """The same constants with every correction C1-C8 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:
