@@ -272,12 +272,21 @@ def make_atlas(families: Sequence[str], cases: int, atlas_seed: int, box: float 
 def run_atlas(
     atlas: Sequence[Case], variants: Sequence[str], jobs: int = 2,
     faults: tuple[FaultRule, ...] = (), compensate: bool = False, quiet: bool = False,
+    partial: Path | None = None,
 ) -> list[Outcome]:
-    """Run every case under every variant in ``jobs`` worker processes, with progress."""
+    """Run every case under every variant in ``jobs`` worker processes, with progress;
+    each outcome is appended to the CSV ``partial`` as it arrives (an interrupted atlas
+    keeps what it ran)."""
     todo = [(c, v) for c in atlas for v in variants]
     outcomes: list[Outcome] = []
     started = time.perf_counter()
     failed = 0
+    stream = None
+    if partial is not None:
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        stream = open(partial, "w", newline="")  # noqa: SIM115 (closed below)
+        writer = csv.DictWriter(stream, fieldnames=[f for f in Outcome.__dataclass_fields__])
+        writer.writeheader()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(run_case, c, v, faults, compensate) for c, v in todo]
         named = {future: f"{c.name} ({v})" for future, (c, v) in zip(futures, todo, strict=True)}
@@ -287,12 +296,17 @@ def run_atlas(
             except Exception as error:
                 raise RuntimeError(f"atlas case {named[future]} raised {error!r}") from error
             outcomes.append(outcome)
+            if stream is not None:
+                writer.writerow(asdict(outcome))
+                stream.flush()
             failed += not outcome.converged or outcome.collisions > 0
             if not quiet:
                 elapsed = time.perf_counter() - started
                 eta = elapsed / done * (len(todo) - done)
                 print(f"\r  {done}/{len(todo)} runs, {failed} failed  ({elapsed:.0f} s, "
                       f"~{eta:.0f} s left)", end="", file=sys.stderr, flush=True)
+    if stream is not None:
+        stream.close()
     if not quiet:
         print(file=sys.stderr)
     outcomes.sort(key=lambda o: (FAMILIES.index(o.family), o.case, o.variant))
@@ -472,7 +486,7 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
     atlas = make_atlas(args.families, args.cases, args.seed, args.box, args.density, args.max_team)
     variants = ["corrected", "literal"] if args.compare else ["corrected"]
     outcomes = run_atlas(atlas, variants, args.jobs or min(2, os.cpu_count() or 1), faults,
-                         args.compensate, args.quiet)
+                         args.compensate, args.quiet, out / "atlas.csv")
     faults_text = ", ".join(f"latency {f.latency:g}, drop {f.drop:g}" for f in faults) or "none"
     header = (f"Atlas seed {args.seed}: {args.cases} cases per family, box {args.box:g} m, "
               f"obstacle density {args.density:g}, teams 3-{args.max_team}; link faults: "
