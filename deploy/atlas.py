@@ -189,6 +189,7 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
             f"[{x:.3f}, {y:.3f}, {math.degrees(h):.1f}]" for x, y, h in starts) + "]"]
         phases.append(_phase(0, first, formation, d))
         last_start, last = 0.0, first
+        extent = np.vstack([starts[:, :2], places])
         if family == "turn":
             turn = float(rng.uniform(math.pi / 3, math.pi)) * float(rng.choice([-1, 1]))
             at = first + 5.0
@@ -220,7 +221,9 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
             phases.append(_phase(0, 15.0, formation, d))
             at = 20.0
             label = f"{formation} -> {to}"
-        offsets = np.hypot(*(_places(start_relations, 0, 0, 0) - _places(new_relations, 0, 0, 0)).T)
+        old, new = _places(start_relations, 0, 0, 0), _places(new_relations, 0, 0, 0)
+        offsets = np.hypot(*(old - new).T)
+        extent = np.vstack([old, new])
         last = deadline_s(list(offsets), new_relations)
         phases.append(_phase(at, last, to, d))
         last_start = at
@@ -228,8 +231,9 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
     x_target = round(V_CRUISE * duration + box + 10.0, 1)
     turn_targets = [ln for ln in phases if "target" in ln]
     reach = max(x_target, 40.0) + 5.0
-    bounds = [-box / 2 - 5.0, -box / 2 - 40.0 if turn_targets else -box / 2 - 8.0, reach,
-              box / 2 + 40.0 if turn_targets else box / 2 + 8.0]
+    side = 40.0 if turn_targets else 8.0  # the walls: 5 m behind, 8 m (turns: 40 m) beside
+    low, high = np.minimum(extent.min(axis=0), -box / 2), np.maximum(extent.max(axis=0), box / 2)
+    bounds = [float(low[0]) - 5.0, float(low[1]) - side, reach, float(high[1]) + side]
     arena = [f"bounds = [{', '.join(f'{b:.1f}' for b in bounds)}]"]
     if circles:
         arena.append("circles = [" + ", ".join(f"[{x}, {y}, {r}]" for x, y, r in circles) + "]")

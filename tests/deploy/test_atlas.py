@@ -38,6 +38,9 @@ def test_generated_cases_are_valid_scenarios_without_overlap(family: str) -> Non
         xy = np.array([(r.x, r.y) for r in scenario.robots])
         gaps = np.hypot(*(xy[:, None] - xy[None, :]).transpose(2, 0, 1)) + np.eye(len(xy)) * 9
         assert gaps.min() >= 0.2, case.name  # no two bodies overlap
+        xmin, ymin, xmax, ymax = scenario.world.bounds
+        assert xy[:, 0].min() > xmin + 1 and xy[:, 0].max() < xmax - 1, case.name  # clear of walls
+        assert xy[:, 1].min() > ymin + 1 and xy[:, 1].max() < ymax - 1, case.name
         for x, y, r in scenario.world.circles:
             assert np.hypot(xy[:, 0] - x, xy[:, 1] - y).min() > r + 0.1, case.name
         assert scenario.duration_s >= scenario.phases[-1].at_s + case.deadline_s
