@@ -474,9 +474,31 @@ def write_results(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: P
     return paths
 
 
+def read_outcomes(path: Path) -> list[Outcome]:
+    """The outcomes of an atlas.csv (complete or from an interrupted atlas)."""
+    kinds = {"seed": int, "team": int, "obstacles": int, "collisions": int,
+             "converged": lambda v: v == "True", "family": str, "case": str, "variant": str,
+             "formation": str}
+    with open(path, newline="") as stream:
+        reader = csv.DictReader(stream)
+        if reader.fieldnames != list(Outcome.__dataclass_fields__):
+            raise ValueError(f"its columns are {reader.fieldnames}, not an atlas's")
+        return [Outcome(**{k: kinds.get(k, float)(v) for k, v in row.items()})  # type: ignore[operator]
+                for row in reader]
+
+
 def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
     """``formations atlas`` (deploy/cli.py parses the arguments)."""
     from datetime import datetime
+
+    if args.table is not None:
+        try:
+            outcomes = read_outcomes(args.table)
+        except (OSError, TypeError, ValueError) as error:
+            print(f"formations atlas: {args.table}: not an atlas.csv ({error})", file=sys.stderr)
+            return 2
+        print(render_markdown(outcomes, f"{args.table}: {len(outcomes)} runs."))
+        return 0
 
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:

@@ -189,6 +189,8 @@ def _parser() -> argparse.ArgumentParser:
     at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
     at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
     at.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    at.add_argument("--table", type=Path, metavar="CSV",
+                    help="print the tables of an atlas.csv (e.g. of an interrupted atlas) and exit")
     at.add_argument("--drop", type=float, default=0.0, metavar="P", help="link drop probability")
     at.add_argument("--latency", type=float, default=0.0, metavar="N", help="link latency (ticks)")
     at.add_argument("--compensate", action="store_true",

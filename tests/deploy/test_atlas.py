@@ -90,6 +90,9 @@ def test_results_table_and_csv(tmp_path: Path) -> None:
     assert (tmp_path / "atlas.csv").read_text().count("\n") == 3
     assert not (tmp_path / "failing").exists()  # only a failing corrected case is written out
     assert [p.name for p in paths] == ["atlas.csv", "atlas.md"]
+    assert main(["atlas", "--table", str(tmp_path / "atlas.csv")]) == 0  # re-read
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    assert main(["atlas", "--table", str(tmp_path / "other.csv")]) == 2
 
 
 def test_cli_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) -> None:
