@@ -121,6 +121,13 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
         attractors: tuple[tuple[float, float], ...] = (
             (p.k_line * k_app, psi_approach), (p.k_line * (1.0 - k_app), psi_divert))
+        if p.c9_line_homing:
+            px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+            centre = relation.d + obs.radius + j.radius
+            if math.hypot(px - obs.x, py - obs.y) > centre:
+                direction = dyn.bearing(obs.x, obs.y, px, py)
+                rate = dyn.column_rate(obs.phi, direction, p.k_line)
+                attractors = ((p.k_line, direction),)
     else:
         if relation.kind == "oblique":
             tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,

@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C8 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C9 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ CORRECTIONS = (
     "c6_yielding",
     "c7_give_way",
     "c8_teammate_places",
+    "c9_line_homing",
 )
 
 
@@ -67,6 +68,8 @@ class Params:
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
     c8_teammate_places: bool = _p(True, "C8", "",
                                   "column/oblique speed ignores team-mates at their places off its path")
+    c9_line_homing: bool = _p(True, "C9", "",
+                              "a line follower farther than D from its place heads for the place")
     place_tolerance: float = _p(0.05, "epsilon_place", "m",
                                 "C8: tolerance of the predicted hit on a team-mate at its place")
 
@@ -85,7 +88,7 @@ class Params:
             raise ValueError(f"v_min {self.v_min} must not exceed v_max {self.v_max}")
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C8 off (the paper as written)."""
+        """The same constants with every correction C1-C9 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:

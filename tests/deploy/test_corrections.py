@@ -1,4 +1,4 @@
-"""Corrections C1-C8 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C9 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -73,7 +73,10 @@ def test_c3_line_along_track_feedback() -> None:
 
 def test_c4_line_side() -> None:
     literal = run_case("c4-line-right", paper_literal=True)
-    without = run_case("c4-line-right", c4_line_side=False)
+    # C9 homes a follower that strays farther than D from its place: C4 off alone
+    # still fails, and with C9 off too the follower flies off
+    assert not run_case("c4-line-right", c4_line_side=False).phase()["converged"]
+    without = run_case("c4-line-right", c4_line_side=False, c9_line_homing=False)
     for run in (literal, without):
         assert not run.phase()["converged"]
         assert run.phase()["final_error_m"] > 2.0  # the follower flies off
@@ -162,6 +165,17 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     blocked = decide(Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir_on, target=None,
                                  leader=leader), relation, sensors, p, 0.0, 0.0, on_path)
     assert blocked.regime == "obstacle"
+
+
+def test_c9_line_homing() -> None:
+    literal = run_case("c9-line-scattered", paper_literal=True)
+    without = run_case("c9-line-scattered", c9_line_homing=False)
+    for run in (literal, without):
+        assert not run.phase()["converged"], run.phase()
+    assert without.phase()["final_error_m"] > 2.0  # the tail of the line metres behind
+    corrected = run_case("c9-line-scattered")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
 
 
 def test_paper_literal_fails_every_paper_scenario_somewhere() -> None:
