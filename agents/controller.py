@@ -7,6 +7,7 @@ samples go in; the turn rate and the next path velocity come out.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -14,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents import dynamics as dyn
+from agents.formations import desired_position
 from agents.params import Params
 from agents.sensing import SensorModel, predicted_disc_readings
 from protocol.messages import Relation
@@ -114,6 +116,13 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
         attractors: tuple[tuple[float, float], ...] = (
             (p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
+        if p.c9_line_homing:
+            px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+            centre = relation.d + obs.radius + j.radius
+            if math.hypot(px - obs.x, py - obs.y) > centre:
+                direction = dyn.bearing(obs.x, obs.y, px, py)
+                rate = dyn.column_rate(obs.phi, direction, p.k_line)
+                attractors = ((p.k_line, direction),)
     else:
         if relation.kind == "oblique":
             tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,
@@ -151,11 +160,58 @@ def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np
     return result
 
 
+def teammate_places(
+    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]]
+) -> list[tuple[float, float, float]]:
+    """(x, y, R) of the desired places this robot can place: those of the team-mates that
+    share its leader (from the leader's pose) and of its own followers (from its own pose)."""
+    j = obs.leader
+    places = []
+    for mate, radius in team:
+        if mate.robot == relation.robot or mate.kind is None or mate.leader is None:
+            continue
+        if j is not None and mate.leader == relation.leader:
+            places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
+        elif mate.leader == relation.robot:
+            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius),
+                           radius))
+    return places
+
+
+def teammate_mask(
+    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]],
+    sensors: SensorModel, p: Params,
+) -> NDArray[np.bool_]:
+    """Correction C8: sensors whose return a team-mate at its desired place explains, where
+    that place is clear of the straight path to this follower's own place p_i* (section 6).
+
+    Such a return is a team-mate in formation beside the path, not an obstruction of it:
+    it keeps its force-let (eq. 11) but does not put the follower in the obstacle regime
+    (eqs. 15-16), whose speed d_min / T_2c,obs would otherwise hold it at about v_j,
+    short of its place, while the team-mates sit at 0.4 m.
+    """
+    cleared = np.zeros(len(sensors.zeta), dtype=bool)
+    j = obs.leader
+    if j is None:
+        return cleared
+    px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+    for x_k, y_k, r_k in teammate_places(obs, relation, team):
+        if dyn.segment_distance(x_k, y_k, obs.x, obs.y, px, py) < obs.radius + r_k:
+            continue  # the team-mate's place is in the way
+        predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets,
+                                            x_k, y_k, r_k)
+        cleared |= np.abs(obs.ir_m - predicted) <= p.place_tolerance
+    return cleared
+
+
 def decide(
     obs: Observation, relation: Relation, sensors: SensorModel, p: Params,
-    xi_heading: float, xi_velocity: float,
+    xi_heading: float, xi_velocity: float, team: Sequence[tuple[Relation, float]] = (),
 ) -> Decision:
-    """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick."""
+    """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick.
+
+    ``team`` lists (relation, radius) of every robot: correction C8 uses it.
+    """
     sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
     masked = 0
     if (sensed and p.c1_leader_masking and relation.kind in ("column", "oblique")
@@ -177,12 +233,17 @@ def decide(
     obstructed = False
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
+    cleared = (teammate_mask(obs, relation, team, sensors, p)
+               if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
+               else None)
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
         lambda_s = dyn.obstacle_strength(d_s, p.beta_1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
+        if cleared is not None and cleared[s]:
+            continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
             yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
         d_min = min(d_min, d_s)

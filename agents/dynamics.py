@@ -219,6 +219,14 @@ def direction_obstructed(psi_formation: float, psi_s: float, sigma_s: float) -> 
     return abs(wrap(psi_formation - psi_s)) < sigma_s
 
 
+def segment_distance(x: float, y: float, x_a: float, y_a: float, x_b: float, y_b: float) -> float:
+    """Distance from the point (x, y) to the segment from (x_a, y_a) to (x_b, y_b)."""
+    ux, uy = x_b - x_a, y_b - y_a
+    length2 = ux * ux + uy * uy
+    t = 0.0 if length2 == 0 else clamp(((x - x_a) * ux + (y - y_a) * uy) / length2, 0.0, 1.0)
+    return math.hypot(x - x_a - t * ux, y - y_a - t * uy)
+
+
 def obstacle_speed(d_min: float, t2c_obs: float) -> float:
     """v_d = d_min / T_2c,obs (eq. 16): a constant time to contact with the nearest obstruction."""
     return d_min / t2c_obs

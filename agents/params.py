@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
-Defaults are design.md section 5.1's constants that worked, with the six
-corrections C1-C6 on.  ``paper_literal`` turns the corrections off.
+Defaults are design.md section 5.1's constants that worked, with the
+corrections C1-C9 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ CORRECTIONS = (
     "c5_continuous_column_speed",
     "c6_yielding",
     "c7_give_way",
+    "c8_teammate_places",
+    "c9_line_homing",
 )
 
 
@@ -64,6 +66,12 @@ class Params:
     c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
     c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
+    c8_teammate_places: bool = _p(True, "C8", "",
+                                  "column/oblique speed ignores team-mates at their places off its path")
+    c9_line_homing: bool = _p(True, "C9", "",
+                              "a line follower farther than D from its place heads for the place")
+    place_tolerance: float = _p(0.05, "epsilon_place", "m",
+                                "C8: tolerance of the predicted hit on a team-mate at its place")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -77,7 +85,7 @@ class Params:
         if self.beta1 is not None and not self.beta1 >= 0:
             raise ValueError(f"parameter beta1 must be >= 0, got {self.beta1}")
         for name in ("q_heading", "q_velocity", "lambda_tar", "v_cruise", "arrive_radius",
-                     "mask_tolerance", "give_way_fraction", "delta_psi"):
+                     "mask_tolerance", "give_way_fraction", "place_tolerance", "delta_psi"):
             if not getattr(self, name) >= 0:  # also rejects NaN
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
         if not math.isfinite(self.v_min):
@@ -91,7 +99,7 @@ class Params:
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C6 off (the paper as written)."""
+        """The same constants with every correction C1-C9 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:

@@ -307,7 +307,8 @@ def agent_step(
     obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius,
                       np.asarray(sense.ir_m, dtype=float), sense.target, leader)
     xi_heading, xi_velocity = rng.standard_normal(2)
-    decision = decide(obs, effective, p.sensors, p.params, float(xi_heading), float(xi_velocity))
+    decision = decide(obs, effective, p.sensors, p.params, float(xi_heading), float(xi_velocity),
+                      [(r, p.radii[r.robot]) for r in state.team.values()])
     diag = StepDiag(decision, effective, state.v, age, event)
     state = replace(state, v=decision.v_next)
     return state, Cmd(tick=tick, robot=p.robot, v=decision.v_next, omega=decision.omega), diag
