@@ -199,6 +199,9 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
             rotated = _places(relations, 0.0, 0.0, turn)
             last = deadline_s(list(np.hypot(*(local - rotated).T)), relations)
             phases.append(_phase(round(at, 1), last, target=target))
+            # the arena holds the turned target, with the team's length to spare behind it
+            behind = 2.0 * RADIUS + n * (d + 2.0 * RADIUS)
+            extent = np.vstack([extent, [[target[0] - behind, target[1]]]])
             label = f"{formation} turn {math.degrees(turn):+.0f}"
             last_start = round(at, 1)
         if family == "obstacles":
