@@ -76,6 +76,9 @@ def _sweep(args: argparse.Namespace) -> int:
                                                    f"--latency {latency:g} --drop {drop:g}")])
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise ScenarioError(f"--out {args.out}: not a folder: give a folder for the sweep's files")
+    if args.out is not None and args.out.is_dir() and any(args.out.glob("*.mcap")):
+        raise ScenarioError(f"--out {args.out}: holds the recordings of another sweep (a run never "
+                            "overwrites one): give a new folder, or empty this one")
     out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
     outcomes, csv_path, pngs = sweep(args.scenario, args.latency, args.drop, args.seeds,

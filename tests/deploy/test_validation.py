@@ -206,6 +206,14 @@ def test_sweep_options_are_validated(options: list[str], field: str, tmp_path: P
     assert not (tmp_path / "s").exists(), "nothing runs, nothing is written"
 
 
+def test_sweep_into_a_folder_of_another_sweep_is_refused(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "fig9-diamond-column-lat0-drop0-seed1-raw.mcap").write_bytes(b"a recording")
+    err = _refused(["sweep", "fig9-diamond-column", "--out", str(tmp_path), "--quiet"], capsys)
+    assert "another sweep" in err and "new folder" in err
+    assert (tmp_path / "fig9-diamond-column-lat0-drop0-seed1-raw.mcap").read_bytes() == b"a recording"
+
+
 def test_a_shorter_duration_drops_the_phases_after_it() -> None:
     scenario = load_scenario("fig9-diamond-column", [Override("scenario.duration_s", 25.0, "--duration")])
     assert scenario.ticks == 500 and [p.at_s for p in scenario.phases] == [0.0, 20.0]
