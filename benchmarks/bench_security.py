@@ -255,6 +255,7 @@ def three_hosts(repeats: int, tmp: Path) -> tuple[list[float], list[float]]:
     one: list[float] = []
     for _ in range(repeats):
         for into, kwargs in ((hosts, {"deployment": deployment}), (one, {"topology": "router"})):
+            (tmp / "h.mcap").unlink(missing_ok=True)  # recordings are created exclusively
             result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp / "h.mcap",
                                      announce=lambda text: None, **kwargs)
             into.append(float(result.summary["ticks"]) / float(result.summary["wall_s"]))
@@ -276,18 +277,23 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3000, help="ping-pong round trips (default 3000)")
     parser.add_argument("--sizes", type=lambda text: [int(n) for n in text.split(",")], default=[32, 48, 64, 80],
                         metavar="N,N,...", help="the realtime ladder's team sizes (default 32,48,64,80)")
+    parser.add_argument("--sections", type=lambda text: {int(n) for n in text.split(",")},
+                        default={1, 2, 3, 4}, metavar="N,N,...", help="which of the sections to run (default all)")
     args = parser.parse_args()
     print(f"bench_security: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
     with tempfile.TemporaryDirectory(prefix="bench-security-") as tmp:
         # each section is printed as soon as it is measured
-        table = lockstep(args.repeats, Path(tmp))
-        print_lockstep(table, args.repeats)
-        pings = ping_pong(args.rounds, Path(tmp))
-        print_ping_pong(pings, args.rounds)
-        if os.geteuid() == 0:
+        if 1 in args.sections:
+            table = lockstep(args.repeats, Path(tmp))
+            print_lockstep(table, args.repeats)
+        if 2 in args.sections:
+            pings = ping_pong(args.rounds, Path(tmp))
+            print_ping_pong(pings, args.rounds)
+        if 3 in args.sections and os.geteuid() == 0:
             print_three_hosts(*three_hosts(args.repeats, Path(tmp)))
-        ladder = realtime_ladder(args.sizes, 2, Path(tmp))
-        print_realtime(ladder, 2)
+        if 4 in args.sections:
+            ladder = realtime_ladder(args.sizes, 2, Path(tmp))
+            print_realtime(ladder, 2)
     print(f"\nload average {os.getloadavg()[0]:.2f} at the end", flush=True)
 
 
