@@ -447,6 +447,18 @@ def wait_ready(process: subprocess.Popen[bytes], timeout_s: float = 30.0) -> Non
         raise RuntimeError(f"the pong process (pid {process.pid}) did not come up")
 
 
+def stop_pong(process: subprocess.Popen[bytes]) -> None:
+    """Close the pong process's stdin (its signal to exit) and wait for it; SIGKILL after 5 s."""
+    if process.stdin is not None:
+        with contextlib.suppress(OSError):
+            process.stdin.close()
+    try:
+        process.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+
+
 def round_trips(session: zenoh.Session, express: bool, rounds: int, warmup: int, passes: int) -> list[list[float]]:
     """``passes`` lists of ``rounds`` round trips in microseconds, 64-byte payload, one at a time."""
     answered = threading.Condition()
@@ -523,14 +535,7 @@ def ping_pong(rounds: int, passes: int) -> list[tuple[str, float, float]]:
                           median(percentile(s, 0.99) for s in results)))
         finally:
             if pong is not None:
-                if pong.stdin is not None:
-                    with contextlib.suppress(OSError):
-                        pong.stdin.close()
-                try:
-                    pong.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    os.kill(pong.pid, signal.SIGKILL)
-                    pong.wait()
+                stop_pong(pong)
             for session in reversed(opened):
                 session.close()  # type: ignore[no-untyped-call]
     return table

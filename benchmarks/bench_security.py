@@ -26,7 +26,6 @@ import contextlib
 import json
 import os
 import resource
-import signal
 import statistics
 import subprocess
 import sys
@@ -48,7 +47,7 @@ from protocol.transport import ACCESS_CONTROL, free_tcp_endpoint, zenoh_config
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_distributed import print_realtime, realtime_ladder  # noqa: E402
+from bench_distributed import print_realtime, realtime_ladder, stop_pong, wait_ready  # noqa: E402
 
 PONG = """
 import sys, threading
@@ -214,9 +213,7 @@ def ping_pong(rounds: int, tmp: Path) -> list[tuple[str, float, float]]:
                     opened.append(zenoh.open(zenoh_config("router", listen=[endpoint], identity=own.get("router"))))
                 pong = subprocess.Popen([sys.executable, "-c", PONG, kind, endpoint, str(own.get("pong", ""))],
                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=ROOT)
-                assert pong.stdout is not None
-                if pong.stdout.readline().strip() != b"ready":
-                    raise RuntimeError(f"the pong process (pid {pong.pid}) did not come up")
+                wait_ready(pong)
                 ping = zenoh.open(zenoh_config("client" if kind == "router" else "peer", connect=[endpoint],
                                                identity=own.get("ping"), gossip=False))
                 opened.append(ping)
@@ -224,14 +221,7 @@ def ping_pong(rounds: int, tmp: Path) -> list[tuple[str, float, float]]:
                 table.append((label, statistics.median(samples), samples[int(0.99 * len(samples))]))
             finally:
                 if pong is not None:
-                    if pong.stdin is not None:
-                        with contextlib.suppress(OSError):
-                            pong.stdin.close()
-                    try:
-                        pong.wait(timeout=5)
-                    except subprocess.TimeoutExpired:
-                        os.kill(pong.pid, signal.SIGKILL)
-                        pong.wait()
+                    stop_pong(pong)
                 for session in reversed(opened):
                     session.close()  # type: ignore[no-untyped-call]
     return table
