@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.formations import relation_after_losses
+from protocol.geometry import wrap_angles
 from protocol.messages import Relation
 
 FloatArray = NDArray[np.float64]
@@ -74,7 +75,7 @@ def reference_headings(phi: FloatArray, dt: float, tau_s: float = 3.0) -> FloatA
     out = np.empty_like(phi)
     out[0] = phi[0]
     for k in range(1, len(phi)):
-        diff = np.remainder(phi[k] - out[k - 1] + np.pi, 2 * np.pi) - np.pi
+        diff = wrap_angles(phi[k] - out[k - 1])
         # a tick with no truth (NaN) holds phibar; phibar starts at the first known heading
         out[k] = np.where(np.isnan(out[k - 1]), phi[k],
                           out[k - 1] + alpha * np.where(np.isnan(diff), 0.0, diff))
