@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.resources
 import json
 import math
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from agents.params import parameter_table
@@ -360,14 +361,21 @@ def _deployment(args: argparse.Namespace, scenario: Scenario) -> Deployment | No
     return load_deployment(args.deploy, [r.id for r in scenario.robots])
 
 
-def _report(args: argparse.Namespace) -> int:
+@contextlib.contextmanager
+def _foreign_recording(path: Path, what: str) -> Iterator[None]:
+    """A recording the reader opened but whose records are not this project's: a RecordingError."""
     try:
-        summary = report(args.recording)
+        yield
+    except RecordingError:
+        raise
     except (ValueError, IndexError, KeyError, TypeError) as error:
-        if isinstance(error, RecordingError):
-            raise
-        raise RecordingError(f"{args.recording}: cannot measure this recording ({error!r}); "
+        raise RecordingError(f"{path}: cannot {what} this recording ({error!r}); "
                              "give a recording made by `formations run`") from None
+
+
+def _report(args: argparse.Namespace) -> int:
+    with _foreign_recording(args.recording, "measure"):
+        summary = report(args.recording)
     print(json.dumps(summary) if args.json else render_text(summary))
     return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 
@@ -376,13 +384,8 @@ def _render(args: argparse.Namespace) -> int:
     from recording.render import render
 
     out = args.out or args.recording.with_suffix("")
-    try:
+    with _foreign_recording(args.recording, "draw"):
         written = render(args.recording, out)
-    except (ValueError, IndexError, KeyError, TypeError) as error:
-        if isinstance(error, RecordingError):
-            raise
-        raise RecordingError(f"{args.recording}: cannot draw this recording ({error!r}); "
-                             "give a recording made by `formations run`") from None
     for path in written:
         print(path)
     return 0
