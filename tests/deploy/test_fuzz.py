@@ -54,10 +54,17 @@ BLOCK_VALUES = {
                   '[{robot = 0}, {robot = 1, leader = 1, kind = "column"}]', '[{robot = 0, kind = "line"}]'],
 }
 
-value = st.sampled_from(NUMBERS + OTHERS) | st.floats(allow_nan=True, allow_infinity=True).map(repr).map(
-    lambda text: text.replace("nan", "nan").replace("inf", "inf"))
+value = st.sampled_from(NUMBERS + OTHERS) | st.floats(allow_nan=True, allow_infinity=True).map(repr)
 number_token = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?![\w.])")
 assignment = re.compile(r"^(\s*)(\w+)(\s*=\s*)(.*)$")
+
+
+def _pick_assignment(draw: st.DrawFn, lines: list[str], assigned: list[int]) -> tuple[int, re.Match[str]]:
+    """One of the file's ``key = value`` lines, drawn, and its match."""
+    k = draw(st.sampled_from(assigned))
+    m = assignment.match(lines[k])
+    assert m is not None
+    return k, m
 
 
 @st.composite
@@ -71,9 +78,7 @@ def scenario_bytes(draw: st.DrawFn) -> bytes:
                                      "unknown", "table", "bytes", "block"]))
         assigned = [k for k, line in enumerate(lines) if assignment.match(line)]
         if kind == "value" and assigned:
-            k = draw(st.sampled_from(assigned))
-            m = assignment.match(lines[k])
-            assert m is not None
+            k, m = _pick_assignment(draw, lines, assigned)
             lines[k] = f"{m.group(1)}{m.group(2)}{m.group(3)}{draw(value)}"
         elif kind == "number":
             spots = [(k, hit.span()) for k, line in enumerate(lines) if not line.lstrip().startswith("#")
@@ -84,9 +89,7 @@ def scenario_bytes(draw: st.DrawFn) -> bytes:
         elif kind == "delete" and assigned:
             del lines[draw(st.sampled_from(assigned))]
         elif kind == "rename" and assigned:
-            k = draw(st.sampled_from(assigned))
-            m = assignment.match(lines[k])
-            assert m is not None
+            k, m = _pick_assignment(draw, lines, assigned)
             lines[k] = f"{m.group(1)}{draw(st.sampled_from(KEYS))}{m.group(3)}{m.group(4)}"
         elif kind == "unknown":
             k = draw(st.integers(0, len(lines)))
