@@ -103,19 +103,20 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
     if relation.kind == "line":
         psi_ij = dyn.bearing(obs.x, obs.y, j.x, j.y)
         d_ij = dyn.gap(obs.x, obs.y, j.x, j.y, obs.radius, j.radius)
-        rate = dyn.line_rate(obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line,
-                             p.delta_psi, p.mu, p.c4_line_side)
+        rate = dyn.line_rate(
+            obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line, p.delta_psi, p.mu, p.c4_line_side
+        )
         psi_approach, psi_divert = dyn.line_attractor_directions(
-            dyn.line_desired_direction(psi_ij, relation.side), p.delta_psi, relation.side,
-            p.c4_line_side)
+            dyn.line_desired_direction(psi_ij, relation.side), p.delta_psi, relation.side, p.c4_line_side
+        )
         k_app = dyn.approach_strength(d_ij, relation.d, p.mu)
         k_div = dyn.divert_strength(d_ij, relation.d, p.mu)
-        direction = dyn.line_resultant_attractor(psi_ij, d_ij, relation.d, relation.side,
-                                                 p.delta_psi, p.mu, p.c4_line_side)
+        direction = dyn.line_resultant_attractor(
+            psi_ij, d_ij, relation.d, relation.side, p.delta_psi, p.mu, p.c4_line_side
+        )
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
-        attractors: tuple[tuple[float, float], ...] = (
-            (p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
+        attractors: tuple[tuple[float, float], ...] = ((p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
         if p.c9_line_homing:
             px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
             centre = relation.d + obs.radius + j.radius
@@ -125,8 +126,7 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
                 attractors = ((p.k_line, direction),)
     else:
         if relation.kind == "oblique":
-            tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta,
-                                                 obs.radius, j.radius)
+            tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta, obs.radius, j.radius)
             d_desired = dyn.virtual_gap(relation.d, relation.theta, obs.radius, j.radius)
             gain = p.k_oblique
         else:
@@ -134,11 +134,11 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
         if p.c7_give_way:
             lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
-                return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0,
-                                      ((gain, j.phi),))
+                return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0, ((gain, j.phi),))
         if relation.kind == "oblique":
-            direction = dyn.virtual_leader_direction(obs.x, obs.y, j.x, j.y, j.phi, relation.d,
-                                                     relation.theta, obs.radius, j.radius)
+            direction = dyn.virtual_leader_direction(
+                obs.x, obs.y, j.x, j.y, j.phi, relation.d, relation.theta, obs.radius, j.radius
+            )
             rate = dyn.oblique_rate(obs.phi, direction, gain)
         else:
             direction = dyn.bearing(obs.x, obs.y, tx, ty)
@@ -154,8 +154,7 @@ def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np
     j = obs.leader
     if j is None:
         return np.zeros(len(sensors.zeta), dtype=bool)
-    predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets,
-                                        j.x, j.y, j.radius)
+    predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets, j.x, j.y, j.radius)
     result: NDArray[np.bool_] = np.abs(obs.ir_m - predicted) <= p.mask_tolerance
     return result
 
@@ -173,14 +172,16 @@ def teammate_places(
         if j is not None and mate.leader == relation.leader:
             places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
         elif mate.leader == relation.robot:
-            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius),
-                           radius))
+            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
     return places
 
 
 def teammate_mask(
-    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]],
-    sensors: SensorModel, p: Params,
+    obs: Observation,
+    relation: Relation,
+    team: Sequence[tuple[Relation, float]],
+    sensors: SensorModel,
+    p: Params,
 ) -> NDArray[np.bool_]:
     """Correction C8: sensors whose return a team-mate at its desired place explains, where
     that place is clear of the straight path to this follower's own place p_i* (section 6).
@@ -198,15 +199,19 @@ def teammate_mask(
     for x_k, y_k, r_k in teammate_places(obs, relation, team):
         if dyn.segment_distance(x_k, y_k, obs.x, obs.y, px, py) < obs.radius + r_k:
             continue  # the team-mate's place is in the way
-        predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets,
-                                            x_k, y_k, r_k)
+        predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets, x_k, y_k, r_k)
         cleared |= np.abs(obs.ir_m - predicted) <= p.place_tolerance
     return cleared
 
 
 def decide(
-    obs: Observation, relation: Relation, sensors: SensorModel, p: Params,
-    xi_heading: float, xi_velocity: float, team: Sequence[tuple[Relation, float]] = (),
+    obs: Observation,
+    relation: Relation,
+    sensors: SensorModel,
+    p: Params,
+    xi_heading: float,
+    xi_velocity: float,
+    team: Sequence[tuple[Relation, float]] = (),
 ) -> Decision:
     """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick.
 
@@ -214,8 +219,7 @@ def decide(
     """
     sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
     masked = 0
-    if (sensed and p.c1_leader_masking and relation.kind in ("column", "oblique")
-            and obs.leader is not None):
+    if sensed and p.c1_leader_masking and relation.kind in ("column", "oblique") and obs.leader is not None:
         leader_returns = leader_mask(obs, sensors, p)
         kept = [s for s in sensed if not leader_returns[s]]
         masked, sensed = len(sensed) - len(kept), kept
@@ -233,9 +237,11 @@ def decide(
     obstructed = False
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
-    cleared = (teammate_mask(obs, relation, team, sensors, p)
-               if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
-               else None)
+    cleared = (
+        teammate_mask(obs, relation, team, sensors, p)
+        if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
+        else None
+    )
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
         lambda_s = dyn.obstacle_strength(d_s, p.beta_1, p.beta2)
@@ -244,8 +250,11 @@ def decide(
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
         if cleared is not None and cleared[s]:
             continue  # C8: a team-mate in formation beside the path, a force-let only
-        obstructed = obstructed or dyn.in_obstacle_regime(zeta_s, sigma_s) or (
-            yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
+        obstructed = (
+            obstructed
+            or dyn.in_obstacle_regime(zeta_s, sigma_s)
+            or (yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
+        )
         d_min = min(d_min, d_s)
 
     phi_dot = f_obstacles + drive.rate
@@ -260,5 +269,6 @@ def decide(
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)
     v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
-    return Decision(omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked,
-                    drive.attractors, tuple(forcelets))
+    return Decision(
+        omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets)
+    )

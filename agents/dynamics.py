@@ -60,9 +60,7 @@ def divert_rate(phi: float, psi_divert: float, k_i: float, k_div: float) -> floa
     return -k_i * k_div * math.sin(phi - psi_divert)
 
 
-def line_attractor_directions(
-    psi_d: float, delta_psi: float, side: int, side_corrected: bool
-) -> tuple[float, float]:
+def line_attractor_directions(psi_d: float, delta_psi: float, side: int, side_corrected: bool) -> tuple[float, float]:
     """(psi_approach, psi_divert) of eqs. 2-3.
 
     As written: psi_d - Delta_psi and psi_d + Delta_psi, right for s = +1 only.
@@ -74,20 +72,30 @@ def line_attractor_directions(
 
 
 def line_rate(
-    phi: float, psi_ij: float, d_ij: float, d_desired: float, side: int,
-    k_i: float, delta_psi: float, mu: float, side_corrected: bool = True,
+    phi: float,
+    psi_ij: float,
+    d_ij: float,
+    d_desired: float,
+    side: int,
+    k_i: float,
+    delta_psi: float,
+    mu: float,
+    side_corrected: bool = True,
 ) -> float:
     """f_line,ij = f_app + f_div (eq. 1), with psi_d = psi_ij + s*pi/2."""
     psi_d = line_desired_direction(psi_ij, side)
     psi_approach, psi_divert = line_attractor_directions(psi_d, delta_psi, side, side_corrected)
     k_app = approach_strength(d_ij, d_desired, mu)
-    return approach_rate(phi, psi_approach, k_i, k_app) + divert_rate(
-        phi, psi_divert, k_i, 1.0 - k_app
-    )
+    return approach_rate(phi, psi_approach, k_i, k_app) + divert_rate(phi, psi_divert, k_i, 1.0 - k_app)
 
 
 def line_resultant_attractor(
-    psi_ij: float, d_ij: float, d_desired: float, side: int, delta_psi: float, mu: float,
+    psi_ij: float,
+    d_ij: float,
+    d_desired: float,
+    side: int,
+    delta_psi: float,
+    mu: float,
     side_corrected: bool = True,
 ) -> float:
     """The single attractor of eq. 1: zero of f_line with negative slope.
@@ -99,9 +107,7 @@ def line_resultant_attractor(
     a, b = line_attractor_directions(psi_d, delta_psi, side, side_corrected)
     k_app = approach_strength(d_ij, d_desired, mu)
     k_div = 1.0 - k_app
-    return math.atan2(
-        k_app * math.sin(a) + k_div * math.sin(b), k_app * math.cos(a) + k_div * math.cos(b)
-    )
+    return math.atan2(k_app * math.sin(a) + k_div * math.sin(b), k_app * math.cos(a) + k_div * math.cos(b))
 
 
 # --- 2.2 column (eq. 6) -------------------------------------------------------
@@ -134,8 +140,13 @@ def virtual_gap(d_desired: float, theta: float, radius_i: float, radius_j: float
 
 
 def virtual_leader_position(
-    x_j: float, y_j: float, phi_j: float, d_desired: float, theta: float,
-    radius_i: float, radius_j: float,
+    x_j: float,
+    y_j: float,
+    phi_j: float,
+    d_desired: float,
+    theta: float,
+    radius_i: float,
+    radius_j: float,
 ) -> tuple[float, float]:
     """The virtual leader beside robot j (Fig. 5): p_j + D sin(theta) n(phi_j).
 
@@ -147,8 +158,15 @@ def virtual_leader_position(
 
 
 def virtual_leader_direction(
-    x_i: float, y_i: float, x_j: float, y_j: float, phi_j: float,
-    d_desired: float, theta: float, radius_i: float, radius_j: float,
+    x_i: float,
+    y_i: float,
+    x_j: float,
+    y_j: float,
+    phi_j: float,
+    d_desired: float,
+    theta: float,
+    radius_i: float,
+    radius_j: float,
 ) -> float:
     """psi_v,ij (eq. 9): the direction at which robot i sees its virtual leader."""
     x_v, y_v = virtual_leader_position(x_j, y_j, phi_j, d_desired, theta, radius_i, radius_j)
@@ -179,9 +197,7 @@ def forcelet(phi: float, psi_s: float, lambda_s: float, sigma_s: float) -> float
     return lambda_s * diff * math.exp(-(diff * diff) / (2 * sigma_s * sigma_s))
 
 
-def forcelet_field(
-    phi: FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray
-) -> FloatArray:
+def forcelet_field(phi: FloatArray, psi_s: FloatArray, lambda_s: FloatArray, sigma_s: FloatArray) -> FloatArray:
     """Sum of eq. 11's force-lets sampled over headings ``phi`` (Fig. 7's plots)."""
     diff = wrap_angles(phi[:, None] - psi_s[None, :])
     result: FloatArray = np.sum(lambda_s * diff * np.exp(-(diff**2) / (2 * sigma_s**2)), axis=1)
@@ -232,9 +248,7 @@ def obstacle_speed(d_min: float, t2c_obs: float) -> float:
     return d_min / t2c_obs
 
 
-def column_speed(
-    v_j: float, d_i: float, d_desired: float, t2c: float, continuous: bool = True
-) -> float:
+def column_speed(v_j: float, d_i: float, d_desired: float, t2c: float, continuous: bool = True) -> float:
     """v_d for column and oblique followers (eq. 17).
 
     As written: v_j - (d_d - d)/T_2c if d >= d_d, else -v_j - (d_d - d)/T_2c.
@@ -245,9 +259,7 @@ def column_speed(
     return -v_j - (d_desired - d_i) / t2c
 
 
-def along_track_lag(
-    x_i: float, y_i: float, x_j: float, y_j: float, phi_j: float
-) -> float:
+def along_track_lag(x_i: float, y_i: float, x_j: float, y_j: float, phi_j: float) -> float:
     """a = (p_j - p_i) . h_j: how far the leader is ahead along its heading (C3)."""
     return (x_j - x_i) * math.cos(phi_j) + (y_j - y_i) * math.sin(phi_j)
 

@@ -54,15 +54,11 @@ def make_line(n: int, d: float, radius: float, side: int = 1) -> list[Relation]:
     return [leader(0)] + [line(i, i - 1, d, side) for i in range(1, n)]
 
 
-def make_column(
-    n: int, d: float, radius: float, order: Sequence[int] | None = None
-) -> list[Relation]:
+def make_column(n: int, d: float, radius: float, order: Sequence[int] | None = None) -> list[Relation]:
     """Each robot behind the previous one in ``order`` (default 0, 1, 2, ...; Figs. 8-10)."""
     order = list(order) if order is not None else list(range(n))
     if sorted(order) != list(range(n)) or order[0] != 0:
-        raise ValueError(
-            f"column order {order} must start with 0 and name each of the {n} robots once"
-        )
+        raise ValueError(f"column order {order} must start with 0 and name each of the {n} robots once")
     relations = [leader(0)] + [column(order[k], order[k - 1], d) for k in range(1, n)]
     return sorted(relations, key=lambda r: r.robot)
 
@@ -101,8 +97,7 @@ def make_star_a(n: int, d: float, radius: float) -> list[Relation]:
     """Fig. 11 left: 1 oblique(0, +pi/6), 2 oblique(0, -pi/6), 3 column 0."""
     _need("star-a", n, 4)
     d_a, d_b = star_gaps(d, radius)
-    rel = [leader(0), oblique(1, 0, d_a, math.pi / 6), oblique(2, 0, d_a, -math.pi / 6),
-           column(3, 0, d_b)]
+    rel = [leader(0), oblique(1, 0, d_a, math.pi / 6), oblique(2, 0, d_a, -math.pi / 6), column(3, 0, d_b)]
     return _tail(rel, n, 3, d)
 
 
@@ -110,8 +105,7 @@ def make_star_b(n: int, d: float, radius: float) -> list[Relation]:
     """Fig. 11 right: 3 column 0, 1 oblique(3, +pi/3), 2 oblique(3, -pi/3)."""
     _need("star-b", n, 4)
     _, d_b = star_gaps(d, radius)
-    rel = [leader(0), oblique(1, 3, d_b, math.pi / 3), oblique(2, 3, d_b, -math.pi / 3),
-           column(3, 0, d_b)]
+    rel = [leader(0), oblique(1, 3, d_b, math.pi / 3), oblique(2, 3, d_b, -math.pi / 3), column(3, 0, d_b)]
     return _tail(rel, n, 3, d)
 
 
@@ -119,8 +113,14 @@ def make_hexagon(n: int, d: float, radius: float) -> list[Relation]:
     """Fig. 12: 1 obl(0, +pi/3), 2 obl(0, -pi/3), 3 col 1, 4 col 2, 5 col 0 at 2D - 2R."""
     _need("hexagon", n, 6)
     centre = d + 2 * radius
-    rel = [leader(0), oblique(1, 0, d, math.pi / 3), oblique(2, 0, d, -math.pi / 3),
-           column(3, 1, d), column(4, 2, d), column(5, 0, 2 * centre - 2 * radius)]
+    rel = [
+        leader(0),
+        oblique(1, 0, d, math.pi / 3),
+        oblique(2, 0, d, -math.pi / 3),
+        column(3, 1, d),
+        column(4, 2, d),
+        column(5, 0, 2 * centre - 2 * radius),
+    ]
     return _tail(rel, n, 5, d)
 
 
@@ -182,7 +182,10 @@ def desired_position(
 
 
 def relation_after_losses(
-    relation: Relation, team: Mapping[int, Relation], gone: set[int], reattach: bool = True,
+    relation: Relation,
+    team: Mapping[int, Relation],
+    gone: set[int],
+    reattach: bool = True,
 ) -> Relation:
     """What the leader-loss policy makes of ``relation`` when the robots in ``gone`` are lost.
 

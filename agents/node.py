@@ -48,8 +48,14 @@ class AgentNode:
     """Robot ``robot_id``'s process logic, written against any Bus."""
 
     def __init__(
-        self, bus: Bus, keys: Keys, robot_id: int, config: RunConfig, params: Params,
-        lockstep: bool = True, diagnostics: bool = True,
+        self,
+        bus: Bus,
+        keys: Keys,
+        robot_id: int,
+        config: RunConfig,
+        params: Params,
+        lockstep: bool = True,
+        diagnostics: bool = True,
     ) -> None:
         self.bus, self.keys, self.id = bus, keys, robot_id
         self.p = agent_params(config, robot_id, params, lockstep)
@@ -84,14 +90,20 @@ class AgentNode:
 
     def counters(self) -> dict[str, int]:
         """The link counters, malformed messages, messages and leader losses, for the summary."""
-        return {**vars(self.link), "malformed": self.malformed.total, "messages": self.messages,
-                "leader_losses": self.state.leader_losses}
+        return {
+            **vars(self.link),
+            "malformed": self.malformed.total,
+            "messages": self.messages,
+            "leader_losses": self.state.leader_losses,
+        }
 
     # --- wiring -----------------------------------------------------------------
 
     def _report(self, text: str) -> None:
-        self.bus.publish(self.keys.robot_event(self.id), encode(Event(
-            t_s=self._t_s, text=text, level="warning", source=f"robot {self.id}")))
+        self.bus.publish(
+            self.keys.robot_event(self.id),
+            encode(Event(t_s=self._t_s, text=text, level="warning", source=f"robot {self.id}")),
+        )
 
     def _sync_links(self) -> None:
         """Subscribe to the leaders the state listens to, and only those."""
@@ -138,9 +150,14 @@ class AgentNode:
         self.state = apply_commands(self.state, sense.tick, self.p)
         self._sync_links()
         self._sense = sense
-        self.bus.publish(self.keys.state(self.id), encode(State(
-            tick=sense.tick, t_s=sense.t_s, robot=self.id, x=sense.x, y=sense.y,
-            phi=sense.phi, v=self.state.v)))
+        self.bus.publish(
+            self.keys.state(self.id),
+            encode(
+                State(
+                    tick=sense.tick, t_s=sense.t_s, robot=self.id, x=sense.x, y=sense.y, phi=sense.phi, v=self.state.v
+                )
+            ),
+        )
         self._try_step()
 
     def on_leader_state(self, key: str, payload: bytes) -> None:
@@ -169,11 +186,12 @@ class AgentNode:
             return  # waiting for the leader's link
         self._sense = None
         if diag.event is not None:
-            self.bus.publish(self.keys.robot_event(self.id), encode(Event(
-                t_s=sense.t_s, text=diag.event, level="warning", source=f"robot {self.id}")))
+            self.bus.publish(
+                self.keys.robot_event(self.id),
+                encode(Event(t_s=sense.t_s, text=diag.event, level="warning", source=f"robot {self.id}")),
+            )
         self.bus.publish(self.keys.cmd(self.id), encode(cmd))
-        if self.diagnostics and self._diag_due(sense.tick) and self.bus.has_subscribers(
-                self.keys.diag(self.id)):
+        if self.diagnostics and self._diag_due(sense.tick) and self.bus.has_subscribers(self.keys.diag(self.id)):
             compute_us = (time.perf_counter() - started) * 1e6
             self.bus.publish(self.keys.diag(self.id), encode(self._diag(sense, diag, compute_us)))
 
@@ -181,18 +199,35 @@ class AgentNode:
         decision, link = diag.decision, self.link
         f_obstacles, f_formation = heading_field(decision, self._phi_grid)
         return Diag(
-            tick=sense.tick, t_s=sense.t_s, robot=self.id, regime=decision.regime,
-            leader=diag.relation.leader, phi=sense.phi, v=diag.v,
-            f_obstacles=decision.f_obstacles, f_formation=decision.f_formation,
-            phi_dot=decision.phi_dot, omega=decision.omega, v_d=decision.v_d,
-            masked=decision.masked, compute_us=compute_us,
-            received=link.received, stale=link.stale, malformed=self.malformed.total,
-            messages=self.messages, dropped=link.dropped, delayed=link.delayed,
-            duplicated=link.duplicated, reordered=link.reordered, leader_age=diag.leader_age,
-            leader_losses=self.state.leader_losses, command=self.state.command_seq,
+            tick=sense.tick,
+            t_s=sense.t_s,
+            robot=self.id,
+            regime=decision.regime,
+            leader=diag.relation.leader,
+            phi=sense.phi,
+            v=diag.v,
+            f_obstacles=decision.f_obstacles,
+            f_formation=decision.f_formation,
+            phi_dot=decision.phi_dot,
+            omega=decision.omega,
+            v_d=decision.v_d,
+            masked=decision.masked,
+            compute_us=compute_us,
+            received=link.received,
+            stale=link.stale,
+            malformed=self.malformed.total,
+            messages=self.messages,
+            dropped=link.dropped,
+            delayed=link.delayed,
+            duplicated=link.duplicated,
+            reordered=link.reordered,
+            leader_age=diag.leader_age,
+            leader_losses=self.state.leader_losses,
+            command=self.state.command_seq,
             field_obstacles=np.round(f_obstacles, 4).tolist(),
             field_formation=np.round(f_formation, 4).tolist(),
-            field_total=np.round(f_obstacles + f_formation, 4).tolist())
+            field_total=np.round(f_obstacles + f_formation, 4).tolist(),
+        )
 
     def _diag_due(self, tick: int) -> bool:
         """Diagnostics every diag_period_s, and on the run's last tick (its counters are the totals)."""

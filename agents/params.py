@@ -66,26 +66,51 @@ class Params:
     c6_yielding: bool = _p(True, "C6", "", "obstacle speed also when the formation direction is obstructed")
     c7_give_way: bool = _p(True, "C7", "", "a column/oblique follower not yet behind its (virtual) leader waits")
     give_way_fraction: float = _p(0.5, "a_wait/D", "", "C7: wait while the along-track lead is below this times D")
-    c8_teammate_places: bool = _p(True, "C8", "",
-                                  "column/oblique speed ignores team-mates at their places off its path")
-    c9_line_homing: bool = _p(True, "C9", "",
-                              "a line follower farther than D from its place heads for the place")
-    place_tolerance: float = _p(0.05, "epsilon_place", "m",
-                                "C8: tolerance of the predicted hit on a team-mate at its place")
+    c8_teammate_places: bool = _p(
+        True, "C8", "", "column/oblique speed ignores team-mates at their places off its path"
+    )
+    c9_line_homing: bool = _p(True, "C9", "", "a line follower farther than D from its place heads for the place")
+    place_tolerance: float = _p(
+        0.05, "epsilon_place", "m", "C8: tolerance of the predicted hit on a team-mate at its place"
+    )
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"parameter {f.name} must be finite, got {value}")
-        for name in ("leader_timeout_s", "diag_period_s", "dt", "k_line", "mu", "k_col", "k_oblique",
-                     "beta2", "c_v", "t2c", "t2c_obs", "t2c_tar", "t2c_line", "v_max", "omega_max"):
+        for name in (
+            "leader_timeout_s",
+            "diag_period_s",
+            "dt",
+            "k_line",
+            "mu",
+            "k_col",
+            "k_oblique",
+            "beta2",
+            "c_v",
+            "t2c",
+            "t2c_obs",
+            "t2c_tar",
+            "t2c_line",
+            "v_max",
+            "omega_max",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"parameter {name} must be > 0, got {getattr(self, name)}")
         if self.beta1 is not None and not self.beta1 >= 0:
             raise ValueError(f"parameter beta1 must be >= 0, got {self.beta1}")
-        for name in ("q_heading", "q_velocity", "lambda_tar", "v_cruise", "arrive_radius",
-                     "mask_tolerance", "give_way_fraction", "place_tolerance", "delta_psi"):
+        for name in (
+            "q_heading",
+            "q_velocity",
+            "lambda_tar",
+            "v_cruise",
+            "arrive_radius",
+            "mask_tolerance",
+            "give_way_fraction",
+            "place_tolerance",
+            "delta_psi",
+        ):
             if not getattr(self, name) >= 0:  # also rejects NaN
                 raise ValueError(f"parameter {name} must be >= 0, got {getattr(self, name)}")
         if not math.isfinite(self.v_min):
@@ -125,7 +150,6 @@ def parameter_table() -> list[tuple[str, str, str, str, str]]:
         return str(value).lower() if isinstance(value, bool) else f"{value:.6g}"
 
     return [
-        (f.name, f.metadata["symbol"], f.metadata["unit"], shown(getattr(defaults, f.name)),
-         f.metadata["doc"])
+        (f.name, f.metadata["symbol"], f.metadata["unit"], shown(getattr(defaults, f.name)), f.metadata["doc"])
         for f in fields(Params)
     ]

@@ -34,8 +34,12 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formations agent", description=__doc__)
     p.add_argument("--id", type=int, required=True, help="this robot's id in the team")
     p.add_argument("--run", required=True, help="the run's name (its keys live under formations/RUN/)")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                   help="lockstep: wait for the leader's state of each tick; realtime: use the freshest")
+    p.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="lockstep: wait for the leader's state of each tick; realtime: use the freshest",
+    )
     p.add_argument("--no-diag", action="store_true", help="publish no diagnostics")
     add_transport_arguments(p)
     return p
@@ -50,8 +54,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
         params = Params(**config.params)  # type: ignore[arg-type]
-        node = AgentNode(bus, keys, args.id, config, params, lockstep=args.mode == "lockstep",
-                         diagnostics=not args.no_diag)
+        node = AgentNode(
+            bus, keys, args.id, config, params, lockstep=args.mode == "lockstep", diagnostics=not args.no_diag
+        )
 
         def on_control(key: str, payload: bytes) -> None:
             try:

@@ -29,8 +29,7 @@ class SensorModel:
 
 def sensor_model(spec: SensorSpec) -> SensorModel:
     """The agent's model of the ring of ``spec``."""
-    return SensorModel(np.asarray(spec.zeta, dtype=float), spec.sector_width, spec.range_m,
-                       ray_offsets(spec))
+    return SensorModel(np.asarray(spec.zeta, dtype=float), spec.sector_width, spec.range_m, ray_offsets(spec))
 
 
 def ray_offsets(spec: SensorSpec) -> FloatArray:
@@ -39,8 +38,14 @@ def ray_offsets(spec: SensorSpec) -> FloatArray:
 
 
 def predicted_disc_readings(
-    x: float, y: float, phi: float, radius: float, offsets: FloatArray,
-    x_j: float, y_j: float, radius_j: float,
+    x: float,
+    y: float,
+    phi: float,
+    radius: float,
+    offsets: FloatArray,
+    x_j: float,
+    y_j: float,
+    radius_j: float,
 ) -> FloatArray:
     """(n_sensors,) distance from the body surface to the disc (x_j, y_j, R_j); inf if missed.
 

@@ -62,8 +62,9 @@ def agent_params(config: RunConfig, robot: int, params: Params, lockstep: bool =
     radii = {r.id: r.radius for r in config.robots}
     if robot not in radii:
         raise ValueError(f"robot {robot} is not in run {config.run}'s team {sorted(radii)}")
-    return AgentParams(robot, radii, sensor_model(config.sensors), params, config.dt, config.seed,
-                       tuple(config.faults), lockstep)
+    return AgentParams(
+        robot, radii, sensor_model(config.sensors), params, config.dt, config.seed, tuple(config.faults), lockstep
+    )
 
 
 class AgentState(msgspec.Struct, frozen=True, kw_only=True):
@@ -130,8 +131,9 @@ def relation(state: AgentState, p: AgentParams) -> Relation:
 
 def effective_relation(state: AgentState, p: AgentParams) -> Relation:
     """The assigned relation, or what the leader-loss policy makes of it."""
-    return relation_after_losses(relation(state, p), state.team, set(state.gone | state.silent),
-                                 p.params.reattach_on_leader_loss)
+    return relation_after_losses(
+        relation(state, p), state.team, set(state.gone | state.silent), p.params.reattach_on_leader_loss
+    )
 
 
 # --- the links -------------------------------------------------------------------
@@ -166,8 +168,7 @@ def receive_command(state: AgentState, command: TeamCommand, p: AgentParams) -> 
     """A team command, kept until its tick; a new leader it names is listened to at once."""
     if command.seq in state.seen_commands:
         return state
-    state = replace(state, pending=(*state.pending, command),
-                    seen_commands=state.seen_commands | {command.seq})
+    state = replace(state, pending=(*state.pending, command), seen_commands=state.seen_commands | {command.seq})
     for r in command.relations or []:
         if r.robot == p.robot:
             state = follow(state, r.leader, p)
@@ -185,8 +186,7 @@ def apply_commands(state: AgentState, tick: int, p: AgentParams) -> AgentState:
         for r in command.relations or []:
             team[r.robot] = r
         command_seq = max(command_seq, command.seq)
-    state = replace(state, team=team, command_seq=command_seq,
-                    pending=tuple(c for c in state.pending if c.tick > tick))
+    state = replace(state, team=team, command_seq=command_seq, pending=tuple(c for c in state.pending if c.tick > tick))
     state = follow(state, effective_relation(state, p).leader, p)
     wanted = wanted_leaders(state, p)
     return replace(state, links={j: link for j, link in state.links.items() if j in wanted})
@@ -199,8 +199,7 @@ def receive_liveliness(state: AgentState, robot: int, alive: bool, p: AgentParam
         state = replace(state, gone=state.gone - {robot})
     elif robot != p.robot and robot not in state.gone:
         lost_leader = robot == relation(state, p).leader
-        state = replace(state, gone=state.gone | {robot},
-                        leader_losses=state.leader_losses + int(lost_leader))
+        state = replace(state, gone=state.gone | {robot}, leader_losses=state.leader_losses + int(lost_leader))
     return improvise(state, effective_relation(state, p).leader, p), lost_leader
 
 
@@ -222,17 +221,23 @@ def _leader_view(state: AgentState, leader: int, inputs: StepInputs) -> tuple[Ag
     return state, True, None
 
 
-def _watch_silence(state: AgentState, leader: int, message: State | None, tick: int,
-                   p: AgentParams) -> AgentState:
+def _watch_silence(state: AgentState, leader: int, message: State | None, tick: int, p: AgentParams) -> AgentState:
     """Update how long ``leader`` has been unheard; count the moment it becomes silent."""
-    heard, silent = silence(state.heard.get(leader), None if message is None else message.tick,
-                            tick, p.timeout_ticks, leader in state.silent)
+    heard, silent = silence(
+        state.heard.get(leader),
+        None if message is None else message.tick,
+        tick,
+        p.timeout_ticks,
+        leader in state.silent,
+    )
     newly = silent and leader not in state.silent
     return replace(
-        state, heard={**state.heard, leader: heard},
+        state,
+        heard={**state.heard, leader: heard},
         silent=state.silent | {leader} if silent else state.silent - {leader},
         improvised=state.improvised if message is None else state.improvised - {leader},
-        leader_losses=state.leader_losses + int(newly))
+        leader_losses=state.leader_losses + int(newly),
+    )
 
 
 def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
@@ -264,12 +269,16 @@ def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tupl
         return state, f"robot {robot}: its leader is lost and the team leader too; it leads the team"
     if effective.kind is None:
         return state, f"robot {robot}: leader {assigned.leader} lost; stopped (policy: stop)"
-    return state, (f"robot {robot}: leader {assigned.leader} lost; now follows robot "
-                   f"{effective.leader} ({effective.kind})")
+    return state, (
+        f"robot {robot}: leader {assigned.leader} lost; now follows robot {effective.leader} ({effective.kind})"
+    )
 
 
 def agent_step(
-    state: AgentState, inputs: StepInputs, p: AgentParams, rng: np.random.Generator,
+    state: AgentState,
+    inputs: StepInputs,
+    p: AgentParams,
+    rng: np.random.Generator,
 ) -> tuple[AgentState, Cmd | None, StepDiag | None]:
     """One tick of the agent: (state, the command, why), or (state, None, None) to wait.
 
@@ -287,8 +296,7 @@ def agent_step(
         # delivered by this tick (deterministic); only a dead one (liveliness) is not
         if not ready and assigned not in state.gone:
             return state, None, None
-        state = _watch_silence(state, assigned, fresh(message if ready else None, tick,
-                                                      p.timeout_ticks), tick, p)
+        state = _watch_silence(state, assigned, fresh(message if ready else None, tick, p.timeout_ticks), tick, p)
     effective = effective_relation(state, p)
     leader: LeaderState | None = None
     age = 0
@@ -304,11 +312,19 @@ def agent_step(
             age = tick - message.tick
             leader = leader_state(message, age, p)
     state, event = policy_event(state, effective, p)
-    obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius,
-                      np.asarray(sense.ir_m, dtype=float), sense.target, leader)
+    obs = Observation(
+        sense.x, sense.y, sense.phi, state.v, p.radius, np.asarray(sense.ir_m, dtype=float), sense.target, leader
+    )
     xi_heading, xi_velocity = rng.standard_normal(2)
-    decision = decide(obs, effective, p.sensors, p.params, float(xi_heading), float(xi_velocity),
-                      [(r, p.radii[r.robot]) for r in state.team.values()])
+    decision = decide(
+        obs,
+        effective,
+        p.sensors,
+        p.params,
+        float(xi_heading),
+        float(xi_velocity),
+        [(r, p.radii[r.robot]) for r in state.team.values()],
+    )
     diag = StepDiag(decision, effective, state.v, age, event)
     state = replace(state, v=decision.v_next)
     return state, Cmd(tick=tick, robot=p.robot, v=decision.v_next, omega=decision.omega), diag

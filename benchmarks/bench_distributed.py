@@ -137,8 +137,11 @@ def memory_kb(pid: int | str) -> dict[str, int] | None:
             values[parts[0][:-1]] = int(parts[1])
     if "Pss" not in values:
         return None
-    return {"pss": values["Pss"], "rss": values.get("Rss", 0),
-            "uss": values.get("Private_Clean", 0) + values.get("Private_Dirty", 0)}
+    return {
+        "pss": values["Pss"],
+        "rss": values.get("Rss", 0),
+        "uss": values.get("Private_Clean", 0) + values.get("Private_Dirty", 0),
+    }
 
 
 def role(name: str) -> str:
@@ -228,8 +231,9 @@ class Watch:
                 if self.killed is None:
                     before = [t for at, t in self.history if at <= now - self.stall_s]
                     if world_alive and before and self.last_tick - before[-1] < self.STALL_TICKS:
-                        self._kill_world(f"under {self.STALL_TICKS} ticks in {self.stall_s:.0f} s "
-                                         f"(at tick {self.last_tick})")
+                        self._kill_world(
+                            f"under {self.STALL_TICKS} ticks in {self.stall_s:.0f} s (at tick {self.last_tick})"
+                        )
                     elif now - self.called > self.deadline_s:
                         self._kill_world(f"run longer than {self.deadline_s:.0f} s")
 
@@ -300,17 +304,32 @@ def recording_facts(path: Path, run: DistRun) -> None:
         run.messages_per_tick = bus_messages / run.ticks
 
 
-def distributed(scenario: Scenario, out: Path, *, mode: str = "lockstep", topology: str = "router",
-                extra: dict[str, list[str]] | None = None, memory: bool = False,
-                stall_s: float = 12.0) -> DistRun:
+def distributed(
+    scenario: Scenario,
+    out: Path,
+    *,
+    mode: str = "lockstep",
+    topology: str = "router",
+    extra: dict[str, list[str]] | None = None,
+    memory: bool = False,
+    stall_s: float = 12.0,
+) -> DistRun:
     deadline = 120.0 + 2.0 * len(scenario.robots) + 3.0 * scenario.duration_s
     watch = Watch(stall_s=stall_s, deadline_s=deadline, memory=memory, interval_s=1.0 if memory else 0.25)
     run = DistRun()
     out.unlink(missing_ok=True)  # the benchmark's scratch file: a recording is never overwritten
     called = time.perf_counter()
     try:
-        result = run_distributed(scenario, scenario_params(scenario), mode=mode, out=out, topology=topology,
-                                 extra_args=extra, announce=watch.announce, progress=watch.progress)
+        result = run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode=mode,
+            out=out,
+            topology=topology,
+            extra_args=extra,
+            announce=watch.announce,
+            progress=watch.progress,
+        )
         run.call_s = time.perf_counter() - called
         run.ticks, run.wall_s = int(result.summary["ticks"]), float(result.summary["wall_s"])
     except SupervisorError as error:
@@ -344,20 +363,31 @@ def lockstep_table(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -
     tables = []
     for title, scenario in cases:
         params = scenario_params(scenario)
-        rows = [Row("in-process, no recorder"), Row("in-process, recorded"),
-                Row("distributed, router"), Row("distributed, peer mesh")]
+        rows = [
+            Row("in-process, no recorder"),
+            Row("in-process, recorded"),
+            Row("distributed, router"),
+            Row("distributed, peer mesh"),
+        ]
         for k in range(repeats):
             say(f"  {title}: repeat {k + 1}/{repeats}")
             for row, record in ((rows[0], False), (rows[1], True)):
                 (tmp / "inprocess.mcap").unlink(missing_ok=True)  # recordings are never overwritten
-                result = run_scenario(scenario, params, mode="inprocess", record=record,
-                                      out=tmp / "inprocess.mcap" if record else None)
+                result = run_scenario(
+                    scenario, params, mode="inprocess", record=record, out=tmp / "inprocess.mcap" if record else None
+                )
                 row.inprocess.append(result.summary["ticks"] / result.summary["wall_s"])
             for row, topology in ((rows[2], "router"), (rows[3], "peer")):
                 run = distributed(scenario, tmp / "lockstep.mcap", topology=topology)
                 row.runs.append(run)
-                say(f"    {row.label}: " + (f"{run.rate:,.0f} ticks/s, start-up {run.startup_s:.1f} s"
-                                            if run.failure is None else f"FAILED ({run.failure})"))
+                say(
+                    f"    {row.label}: "
+                    + (
+                        f"{run.rate:,.0f} ticks/s, start-up {run.startup_s:.1f} s"
+                        if run.failure is None
+                        else f"FAILED ({run.failure})"
+                    )
+                )
             with contextlib.suppress(OSError):
                 (tmp / "inprocess.mcap").unlink()
         tables.append((title, scenario, rows))
@@ -369,8 +399,10 @@ def cpu_text(runs: list[DistRun]) -> str:
     roles = ("world", "agent", "recorder", "supervisor")
     c = {k: median(r.cores.get(k, 0.0) for r in runs) for k in (*roles, "machine")}
     ours = sum(c[k] for k in roles)
-    return (f"world {c['world']:.2f} agents {c['agent']:.2f} recorder {c['recorder']:.2f} "
-            f"router+sup {c['supervisor']:.2f} = {ours:.2f}; others {max(0.0, c['machine'] - ours):.2f}")
+    return (
+        f"world {c['world']:.2f} agents {c['agent']:.2f} recorder {c['recorder']:.2f} "
+        f"router+sup {c['supervisor']:.2f} = {ours:.2f}; others {max(0.0, c['machine'] - ours):.2f}"
+    )
 
 
 def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float) -> None:
@@ -381,30 +413,35 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
     print("CPU: cores each role used from run start to the world's end (/proc); others: the rest of the machine's")
     print("busy time meanwhile (other work on this shared host). msg/tick: bus messages recorded per tick.")
     print("t/o: world tick timeouts (5 s each: a lost message), summed over the runs; range: min-max ticks/s.")
-    print(f"{'scenario':16} {'variant':31} {'runs':>4} {'ticks':>5} {'ticks/s':>8} {'range':>9} {'clock':>6} "
-          f"{'t/o':>3} {'start-up':>8} {'call-wall':>9} {'msg/tick':>8}  CPU cores during the run")
+    print(
+        f"{'scenario':16} {'variant':31} {'runs':>4} {'ticks':>5} {'ticks/s':>8} {'range':>9} {'clock':>6} "
+        f"{'t/o':>3} {'start-up':>8} {'call-wall':>9} {'msg/tick':>8}  CPU cores during the run"
+    )
     for title, scenario, rows in tables:
         for row in rows:
             if row.inprocess:
                 span = f"{min(row.inprocess):.0f}-{max(row.inprocess):.0f}"
-                print(f"{title:16} {row.label:31} {len(row.inprocess):4d} {scenario.ticks:5d} "
-                      f"{median(row.inprocess):8,.0f} {span:>9} {'':6} {'':3} {'-':>8} {'-':>9} {'':8}  (one process)")
+                print(
+                    f"{title:16} {row.label:31} {len(row.inprocess):4d} {scenario.ticks:5d} "
+                    f"{median(row.inprocess):8,.0f} {span:>9} {'':6} {'':3} {'-':>8} {'-':>9} {'':8}  (one process)"
+                )
                 continue
             ok = row.ok()
             if not ok:
                 reason = row.runs[0].failure if row.runs else "not run"
-                print(f"{title:16} {row.label:31} {len(row.runs):4d} {scenario.ticks:5d} "
-                      f"{'FAILED':>8}  {reason}")
+                print(f"{title:16} {row.label:31} {len(row.runs):4d} {scenario.ticks:5d} {'FAILED':>8}  {reason}")
                 continue
             cpu = cpu_text(ok)
             failed = "".join(f" [a run failed: {r.failure}]" for r in row.runs if r.failure)
             span = f"{min(r.rate for r in ok):.0f}-{max(r.rate for r in ok):.0f}"
             timeouts = sum(r.control.timeouts for r in ok if r.control is not None)
-            print(f"{title:16} {row.label:31} {len(ok):4d} {scenario.ticks:5d} "
-                  f"{median(r.rate for r in ok):8,.0f} {span:>9} {median(r.clock_rate for r in ok):6,.0f} "
-                  f"{timeouts:3d} "
-                  f"{median(r.startup_s for r in ok):7.2f}s {median(r.call_s - r.wall_s for r in ok):8.2f}s "
-                  f"{median(r.messages_per_tick for r in ok):8.0f}  {cpu}{failed}")
+            print(
+                f"{title:16} {row.label:31} {len(ok):4d} {scenario.ticks:5d} "
+                f"{median(r.rate for r in ok):8,.0f} {span:>9} {median(r.clock_rate for r in ok):6,.0f} "
+                f"{timeouts:3d} "
+                f"{median(r.startup_s for r in ok):7.2f}s {median(r.call_s - r.wall_s for r in ok):8.2f}s "
+                f"{median(r.messages_per_tick for r in ok):8.0f}  {cpu}{failed}"
+            )
     print("Latency bound (lockstep critical path: sense -> L leader states -> last cmd = L + 2 one-way")
     print(f"trips of ~RTT/2, with the client-router-client RTT of table 2, {rtt_us:.0f} us):")
     for title, scenario, rows in tables:
@@ -414,8 +451,10 @@ def print_lockstep(tables: list[tuple[str, Scenario, list[Row]]], rtt_us: float)
         router = rows[2].ok()
         measured = median(r.clock_rate for r in router) if router else math.nan
         share = (depth + 2) * hop_s * measured
-        print(f"  {title:16} chain depth L = {depth:2d}: <= {bound:6,.0f} ticks/s from latency alone; "
-              f"router measured {measured:,.0f} -> latency is {100 * share:.0f} % of a tick")
+        print(
+            f"  {title:16} chain depth L = {depth:2d}: <= {bound:6,.0f} ticks/s from latency alone; "
+            f"router measured {measured:,.0f} -> latency is {100 * share:.0f} % of a tick"
+        )
 
 
 # --- 2. ping-pong ---------------------------------------------------------------------------
@@ -471,8 +510,9 @@ def round_trips(session: zenoh.Session, express: bool, rounds: int, warmup: int,
             answered.notify()
 
     subscriber = session.declare_subscriber("bench/pong", on_pong)
-    publisher = session.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK,
-                                          express=express)
+    publisher = session.declare_publisher(
+        "bench/ping", congestion_control=zenoh.CongestionControl.BLOCK, express=express
+    )
     filler = bytes(56)
     seq = 0
 
@@ -513,9 +553,11 @@ def percentile(samples: list[float], q: float) -> float:
 
 
 def ping_pong(rounds: int, passes: int) -> list[tuple[str, float, float]]:
-    variants = [("client -> router -> client", "router", False),
-                ("client -> router -> client, express", "router", True),
-                ("peer <-> peer (direct link)", "peer", False)]
+    variants = [
+        ("client -> router -> client", "router", False),
+        ("client -> router -> client, express", "router", True),
+        ("peer <-> peer (direct link)", "peer", False),
+    ]
     table = []
     for label, kind, express in variants:
         say(f"  ping-pong: {label}")
@@ -525,14 +567,19 @@ def ping_pong(rounds: int, passes: int) -> list[tuple[str, float, float]]:
         try:
             if kind == "router":
                 opened.append(zenoh.open(zenoh_config("router", listen=[endpoint])))
-            pong = subprocess.Popen([sys.executable, "-c", PONG, kind, endpoint, "1" if express else "0"],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=ROOT)
+            pong = subprocess.Popen(
+                [sys.executable, "-c", PONG, kind, endpoint, "1" if express else "0"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                cwd=ROOT,
+            )
             wait_ready(pong)
             ping = zenoh.open(zenoh_config("client" if kind == "router" else "peer", connect=[endpoint]))
             opened.append(ping)
             results = round_trips(ping, express, rounds, warmup=200, passes=passes)
-            table.append((label, median(statistics.median(s) for s in results),
-                          median(percentile(s, 0.99) for s in results)))
+            table.append(
+                (label, median(statistics.median(s) for s in results), median(percentile(s, 0.99) for s in results))
+            )
         finally:
             if pong is not None:
                 stop_pong(pong)
@@ -542,8 +589,10 @@ def ping_pong(rounds: int, passes: int) -> list[tuple[str, float, float]]:
 
 
 def print_ping_pong(table: list[tuple[str, float, float]], rounds: int, passes: int) -> None:
-    print(f"\n=== 2. Zenoh ping-pong, 64-byte payload, {rounds} round trips after 200 warm-up "
-          f"(median of {passes} passes) ===")
+    print(
+        f"\n=== 2. Zenoh ping-pong, 64-byte payload, {rounds} round trips after 200 warm-up "
+        f"(median of {passes} passes) ==="
+    )
     print("pong in a subprocess (python -c); ping and the router session in this process; BLOCK publishers")
     print(f"{'path':40} {'median us':>10} {'p99 us':>8}")
     for label, med, p99 in table:
@@ -613,8 +662,10 @@ def realtime_ladder(sizes: list[int], repeats: int, tmp: Path) -> list[RealtimeR
             say(f"  realtime {n} robots, {variant}, run {len(row.runs) + 1}")
             run = distributed(column_scenario(n, 10.0), tmp / "realtime.mcap", mode="realtime", extra=extra)
             row.runs.append(run)
-            say(f"    clock {run.clock_rate:.2f} ticks/s, missed {100 * row.missed_fraction(run):.2f} %"
-                + (f" FAILED ({run.failure})" if run.failure else ""))
+            say(
+                f"    clock {run.clock_rate:.2f} ticks/s, missed {100 * row.missed_fraction(run):.2f} %"
+                + (f" FAILED ({run.failure})" if run.failure else "")
+            )
         say(f"    -> {row.verdict}")
         rows.append(row)
         return row
@@ -633,13 +684,19 @@ def realtime_ladder(sizes: list[int], repeats: int, tmp: Path) -> list[RealtimeR
 
 def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
     print("\n=== 3. Realtime, 20 Hz (speed 1), N-robot column 0.7 m apart, 10 s sim ===")
-    print(f"holds 20 Hz: clock >= {HOLD_RATE} ticks/s and missed < {100 * HOLD_MISSED:.0f} % of robot-ticks "
-          f"(medians; repeated unless 1 run clearly holds or 2 clearly fail; up to {repeats}).")
-    print("clock = the world's ticks per wall second, tick 1 to its last (Control end clock_hz). "
-          "ticks/wall = ticks / summary wall_s (start -> end message).")
+    print(
+        f"holds 20 Hz: clock >= {HOLD_RATE} ticks/s and missed < {100 * HOLD_MISSED:.0f} % of robot-ticks "
+        f"(medians; repeated unless 1 run clearly holds or 2 clearly fail; up to {repeats})."
+    )
+    print(
+        "clock = the world's ticks per wall second, tick 1 to its last (Control end clock_hz). "
+        "ticks/wall = ticks / summary wall_s (start -> end message)."
+    )
     print("overruns: world ticks started > dt/2 late; missed: robot-ticks without a fresh cmd (Control end record).")
-    print(f"{'robots':>6} {'variant':10} {'runs':>4} {'ticks':>5} {'clock':>6} {'ticks/wall':>10} {'overruns':>8} "
-          f"{'missed':>6} {'missed %':>8} {'holds':>5} {'start-up':>8}  missed % per run; CPU cores during the run")
+    print(
+        f"{'robots':>6} {'variant':10} {'runs':>4} {'ticks':>5} {'clock':>6} {'ticks/wall':>10} {'overruns':>8} "
+        f"{'missed':>6} {'missed %':>8} {'holds':>5} {'start-up':>8}  missed % per run; CPU cores during the run"
+    )
     for row in rows:
         ok = row.ok()
         if not ok:
@@ -649,10 +706,12 @@ def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
         per_run = " ".join("error" if r.failure else f"{100 * row.missed_fraction(r):.2f}" for r in row.runs)
         overruns = median(r.control.overruns if r.control else math.nan for r in ok)
         missed = median(r.control.missed if r.control else math.nan for r in ok)
-        print(f"{row.n:6d} {row.variant:10} {len(row.runs):4d} {median(r.ticks for r in ok):5.0f} "
-              f"{row.clock:6.2f} {median(r.rate for r in ok):10.2f} {overruns:8.0f} {missed:6.0f} "
-              f"{100 * row.missed:7.2f}% {'yes' if row.holds else 'NO':>5} "
-              f"{median(r.startup_s for r in ok):7.1f}s  [{per_run}]; {cpu}")
+        print(
+            f"{row.n:6d} {row.variant:10} {len(row.runs):4d} {median(r.ticks for r in ok):5.0f} "
+            f"{row.clock:6.2f} {median(r.rate for r in ok):10.2f} {overruns:8.0f} {missed:6.0f} "
+            f"{100 * row.missed:7.2f}% {'yes' if row.holds else 'NO':>5} "
+            f"{median(r.startup_s for r in ok):7.1f}s  [{per_run}]; {cpu}"
+        )
     for row in rows:
         for k, run in enumerate(row.runs):
             if run.failure:
@@ -660,16 +719,20 @@ def print_realtime(rows: list[RealtimeRow], repeats: int) -> None:
     held = [r.n for r in rows if r.holds and r.variant == "default"]
     held_nd = [r.n for r in rows if r.holds and r.variant == "--no-diag"]
     tried = max(r.n for r in rows)
-    print(f"Largest team holding 20 Hz: {max(held) if held else 'none'} robots (tried up to {tried})"
-          + (f"; with --no-diag: {max(held_nd)}" if held_nd else ""))
+    print(
+        f"Largest team holding 20 Hz: {max(held) if held else 'none'} robots (tried up to {tried})"
+        + (f"; with --no-diag: {max(held_nd)}" if held_nd else "")
+    )
 
 
 # --- 4. memory ----------------------------------------------------------------------------
 
 
 def print_memory(run: DistRun, scenario: Scenario, idle: dict[str, int] | None) -> None:
-    print(f"\n=== 4. Memory during a distributed lockstep run ({len(scenario.robots)}-robot column, "
-          f"{scenario.duration_s:.0f} s sim, router; peak of 1 s samples, MB) ===")
+    print(
+        f"\n=== 4. Memory during a distributed lockstep run ({len(scenario.robots)}-robot column, "
+        f"{scenario.duration_s:.0f} s sim, router; peak of 1 s samples, MB) ==="
+    )
     if run.failure is not None:
         print(f"FAILED: {run.failure}")
     agents = [m for name, m in run.memory.items() if role(name) == "agent"]
@@ -682,21 +745,28 @@ def print_memory(run: DistRun, scenario: Scenario, idle: dict[str, int] | None) 
 
     print(f"{'process':26} {'PSS':>7} {'RSS':>7} {'USS':>7}")
     for label, pick in (("agent (median)", statistics.median), ("agent (max)", max)):
-        print(f"{label:26} {mb(pick([a['pss'] for a in agents]))} {mb(pick([a['rss'] for a in agents]))} "
-              f"{mb(pick([a['uss'] for a in agents]))}")
-    for name, label in (("world", "world"), ("recorder", "recorder"),
-                        ("supervisor", "supervisor (+ router)")):
+        print(
+            f"{label:26} {mb(pick([a['pss'] for a in agents]))} {mb(pick([a['rss'] for a in agents]))} "
+            f"{mb(pick([a['uss'] for a in agents]))}"
+        )
+    for name, label in (("world", "world"), ("recorder", "recorder"), ("supervisor", "supervisor (+ router)")):
         m = run.memory.get(name)
         if m is not None:
             print(f"{label:26} {mb(m['pss'])} {mb(m['rss'])} {mb(m['uss'])}")
     if idle is not None:
-        print(f"{'supervisor before the run':26} {mb(idle['pss'])} {mb(idle['rss'])} {mb(idle['uss'])}"
-              "   (imports only, alone: every library page was its own; compare RSS)")
+        print(
+            f"{'supervisor before the run':26} {mb(idle['pss'])} {mb(idle['rss'])} {mb(idle['uss'])}"
+            "   (imports only, alone: every library page was its own; compare RSS)"
+        )
     total = sum(m["pss"] for m in run.memory.values())
-    print(f"{'all ' + str(len(run.memory)) + ' processes':26} {mb(total)}   (sum of PSS = the run's share of RAM; "
-          f"{len(agents)} agents sampled, {run.rate:,.0f} ticks/s)")
-    print("PSS splits shared pages (python, numpy, zenoh libraries) among the processes mapping them, so an "
-          "agent's PSS falls as the team grows; USS is what stopping it would free.")
+    print(
+        f"{'all ' + str(len(run.memory)) + ' processes':26} {mb(total)}   (sum of PSS = the run's share of RAM; "
+        f"{len(agents)} agents sampled, {run.rate:,.0f} ticks/s)"
+    )
+    print(
+        "PSS splits shared pages (python, numpy, zenoh libraries) among the processes mapping them, so an "
+        "agent's PSS falls as the team grows; USS is what stopping it would free."
+    )
 
 
 # --- main ---------------------------------------------------------------------------------
@@ -714,8 +784,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="1 repeat, realtime up to 32 robots, shorter runs")
     parser.add_argument("--repeats", type=int, help="repeats of each lockstep measurement (default 3; quick 1)")
-    parser.add_argument("--sizes", type=lambda text: [int(n) for n in text.split(",")], metavar="N,N,...",
-                        help="the realtime ladder's team sizes (default 8,16,32,48,64,80,96; quick 8,16,32)")
+    parser.add_argument(
+        "--sizes",
+        type=lambda text: [int(n) for n in text.split(",")],
+        metavar="N,N,...",
+        help="the realtime ladder's team sizes (default 8,16,32,48,64,80,96; quick 8,16,32)",
+    )
     args = parser.parse_args()
     repeats = args.repeats or (1 if args.quick else 3)
     rt_repeats = 2 if args.quick else 3
@@ -725,8 +799,10 @@ def main() -> None:
     cases = [("6 fig12-hexagon", hexagon), ("16 column", replace(column16, duration_s=20.0))]
     sizes = args.sizes or ([8, 16, 32] if args.quick else [8, 16, 32, 48, 64, 80, 96])
     rounds, passes = 2000, 1 if args.quick else 3
-    print(f"bench_distributed: {os.cpu_count()} cores, python {sys.version.split()[0]}, "
-          f"load average {os.getloadavg()[0]:.2f} at start, repeats {repeats}")
+    print(
+        f"bench_distributed: {os.cpu_count()} cores, python {sys.version.split()[0]}, "
+        f"load average {os.getloadavg()[0]:.2f} at start, repeats {repeats}"
+    )
     with tempfile.TemporaryDirectory(prefix="bench-distributed-") as name:
         tmp = Path(name)
         memory_scenario = replace(column16, duration_s=30.0 if args.quick else 60.0)

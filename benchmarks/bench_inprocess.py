@@ -27,8 +27,10 @@ def main() -> None:
         for _ in range(args.repeats):
             out = run_inprocess(scenario, params)
             rates.append(out.ticks / out.wall_s)
-        print(f"{name:24} {len(scenario.robots):6d} {scenario.ticks:6d} "
-              f"{statistics.median(rates):17,.0f} {min(rates):8,.0f} {max(rates):8,.0f}")
+        print(
+            f"{name:24} {len(scenario.robots):6d} {scenario.ticks:6d} "
+            f"{statistics.median(rates):17,.0f} {min(rates):8,.0f} {max(rates):8,.0f}"
+        )
 
 
 if __name__ == "__main__":

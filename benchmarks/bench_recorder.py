@@ -37,8 +37,7 @@ FAMILIES = ("diag", "scene", "sense", "state", "truth", "cmd", "tf", "other")
 
 def column_16(duration_s: float = 60.0) -> Scenario:
     """16 robots in a column, from the test case's TOML with a longer run."""
-    text, count = re.subn(r"(?m)^duration_s\s*=.*$", f"duration_s = {duration_s:g}",
-                          COLUMN_16.read_text())
+    text, count = re.subn(r"(?m)^duration_s\s*=.*$", f"duration_s = {duration_s:g}", COLUMN_16.read_text())
     if count != 1:
         raise ValueError(f"{COLUMN_16}: expected one duration_s line, found {count}")
     return parse_scenario(text, COLUMN_16)
@@ -73,8 +72,7 @@ def measure(scenario: Scenario, repeats: int, folder: Path) -> Measured:
         for record in (False, True):
             out.unlink(missing_ok=True)  # a recording is never overwritten: the scratch file goes first
             started = time.perf_counter()
-            result = run_scenario(scenario, params, mode="inprocess", record=record,
-                                  out=out if record else None)
+            result = run_scenario(scenario, params, mode="inprocess", record=record, out=out if record else None)
             ends[record].append(scenario.ticks / (time.perf_counter() - started))
             loops[record].append(result.summary["ticks"] / result.summary["wall_s"])
     sizes: Counter[str] = Counter()
@@ -84,30 +82,42 @@ def measure(scenario: Scenario, repeats: int, folder: Path) -> Measured:
             sizes[family(item.topic)] += len(item.data)
             count += 1
     return Measured(
-        name=scenario.name, robots=len(scenario.robots), ticks=scenario.ticks,
+        name=scenario.name,
+        robots=len(scenario.robots),
+        ticks=scenario.ticks,
         sim_s=scenario.ticks * scenario.dt,
-        loop_plain=statistics.median(loops[False]), loop_recorded=statistics.median(loops[True]),
-        e2e_plain=statistics.median(ends[False]), e2e_recorded=statistics.median(ends[True]),
-        file_bytes=out.stat().st_size, message_bytes=sizes, message_count=count)
+        loop_plain=statistics.median(loops[False]),
+        loop_recorded=statistics.median(loops[True]),
+        e2e_plain=statistics.median(ends[False]),
+        e2e_recorded=statistics.median(ends[True]),
+        file_bytes=out.stat().st_size,
+        message_bytes=sizes,
+        message_count=count,
+    )
 
 
 def print_tables(results: list[Measured], repeats: int) -> None:
     print(f"in-process ticks/s, median of {repeats} (loop = the lockstep loop; e2e = run_scenario whole)")
-    print(f"{'scenario':16} {'robots':>6} {'ticks':>6} {'loop off':>9} {'loop on':>9} {'cost':>6}"
-          f" {'e2e off':>9} {'e2e on':>9} {'cost':>6}")
+    print(
+        f"{'scenario':16} {'robots':>6} {'ticks':>6} {'loop off':>9} {'loop on':>9} {'cost':>6}"
+        f" {'e2e off':>9} {'e2e on':>9} {'cost':>6}"
+    )
     for m in results:
-        print(f"{m.name:16} {m.robots:6d} {m.ticks:6d} {m.loop_plain:9,.0f} {m.loop_recorded:9,.0f}"
-              f" {1 - m.loop_recorded / m.loop_plain:6.0%} {m.e2e_plain:9,.0f} {m.e2e_recorded:9,.0f}"
-              f" {1 - m.e2e_recorded / m.e2e_plain:6.0%}")
+        print(
+            f"{m.name:16} {m.robots:6d} {m.ticks:6d} {m.loop_plain:9,.0f} {m.loop_recorded:9,.0f}"
+            f" {1 - m.loop_recorded / m.loop_plain:6.0%} {m.e2e_plain:9,.0f} {m.e2e_recorded:9,.0f}"
+            f" {1 - m.e2e_recorded / m.e2e_plain:6.0%}"
+        )
     print()
     print("MCAP size (file as written, zstd) and uncompressed message bytes, per robot per sim second")
-    print(f"{'scenario':16} {'file MB':>8} {'messages':>9} {'file B/robot/s':>15} {'raw B/robot/s':>14}"
-          f" {'ratio':>6}")
+    print(f"{'scenario':16} {'file MB':>8} {'messages':>9} {'file B/robot/s':>15} {'raw B/robot/s':>14} {'ratio':>6}")
     for m in results:
         raw = sum(m.message_bytes.values())
-        print(f"{m.name:16} {m.file_bytes / 1e6:8.2f} {m.message_count:9,d}"
-              f" {m.file_bytes / m.robots / m.sim_s:15,.0f} {raw / m.robots / m.sim_s:14,.0f}"
-              f" {raw / m.file_bytes:5.1f}x")
+        print(
+            f"{m.name:16} {m.file_bytes / 1e6:8.2f} {m.message_count:9,d}"
+            f" {m.file_bytes / m.robots / m.sim_s:15,.0f} {raw / m.robots / m.sim_s:14,.0f}"
+            f" {raw / m.file_bytes:5.1f}x"
+        )
     print()
     print("share of the uncompressed message bytes by topic family")
     print(f"{'scenario':16} " + " ".join(f"{f:>6}" for f in FAMILIES))
@@ -121,8 +131,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-recorder-") as folder:
-        results = [measure(scenario, args.repeats, Path(folder))
-                   for scenario in (load_scenario("fig12-hexagon"), column_16())]
+        results = [
+            measure(scenario, args.repeats, Path(folder)) for scenario in (load_scenario("fig12-hexagon"), column_16())
+        ]
     print_tables(results, args.repeats)
 
 

@@ -85,8 +85,9 @@ def cpu_s() -> float:
 def ticks_per_s(scenario: Scenario, secure: bool, out: Path) -> tuple[float, float]:
     """(ticks per wall second, CPU milliseconds per tick over every process of the run)."""
     before = cpu_s()
-    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
-                             secure=secure, announce=lambda text: None)
+    result = run_distributed(
+        scenario, scenario_params(scenario), mode="lockstep", out=out, secure=secure, announce=lambda text: None
+    )
     cpu = cpu_s() - before
     with contextlib.suppress(OSError):
         out.unlink()
@@ -98,35 +99,48 @@ Samples = list[tuple[float, float]]
 
 
 def lockstep(repeats: int, tmp: Path) -> list[tuple[str, Samples, Samples]]:
-    cases = [("6 robots (fig12-hexagon, 40 s sim)", replace(load_scenario("fig12-hexagon"), duration_s=40.0)),
-             ("16 robots (column-16, 20 s sim)",
-              replace(load_scenario(str(ROOT / "tests" / "cases" / "column-16.toml")), duration_s=20.0))]
+    cases = [
+        ("6 robots (fig12-hexagon, 40 s sim)", replace(load_scenario("fig12-hexagon"), duration_s=40.0)),
+        (
+            "16 robots (column-16, 20 s sim)",
+            replace(load_scenario(str(ROOT / "tests" / "cases" / "column-16.toml")), duration_s=20.0),
+        ),
+    ]
     table = []
     for title, scenario in cases:
         secure: Samples = []
         insecure: Samples = []
         for k in range(repeats):  # interleaved: a busy spell on the machine hits both
-            for flag, into in ((True, secure), (False, insecure)) if k % 2 == 0 else \
-                    ((False, insecure), (True, secure)):
+            for flag, into in (
+                ((True, secure), (False, insecure)) if k % 2 == 0 else ((False, insecure), (True, secure))
+            ):
                 rate, cpu = ticks_per_s(scenario, flag, tmp / "run.mcap")
                 into.append((rate, cpu))
-                say(f"  {title}: {'secure' if flag else 'insecure'} {rate:.0f} ticks/s, "
-                    f"{cpu:.2f} CPU ms/tick, load {os.getloadavg()[0]:.1f}")
+                say(
+                    f"  {title}: {'secure' if flag else 'insecure'} {rate:.0f} ticks/s, "
+                    f"{cpu:.2f} CPU ms/tick, load {os.getloadavg()[0]:.1f}"
+                )
         table.append((title, secure, insecure))
     return table
 
 
 def print_lockstep(table: list[tuple[str, Samples, Samples]], repeats: int) -> None:
     print(f"=== 1. lockstep, topology auto, median of {repeats} (interleaved) ===")
-    print("ticks/s: wall clock, at the machine's load; CPU ms/tick: every process of the run "
-          "(supervisor and router, world, recorder, agents), which the load does not inflate")
-    print(f"{'team':36} {'ticks/s TLS+ACL':>15} {'insecure':>9} {'cost':>6}   {'CPU ms/tick TLS+ACL':>19} "
-          f"{'insecure':>9} {'cost':>6}")
+    print(
+        "ticks/s: wall clock, at the machine's load; CPU ms/tick: every process of the run "
+        "(supervisor and router, world, recorder, agents), which the load does not inflate"
+    )
+    print(
+        f"{'team':36} {'ticks/s TLS+ACL':>15} {'insecure':>9} {'cost':>6}   {'CPU ms/tick TLS+ACL':>19} "
+        f"{'insecure':>9} {'cost':>6}"
+    )
     for title, secure, insecure in table:
         rs, ri = (statistics.median(r for r, _ in x) for x in (secure, insecure))
         cs, ci = (statistics.median(c for _, c in x) for x in (secure, insecure))
-        print(f"{title:36} {rs:15.0f} {ri:9.0f} {100 * (ri - rs) / ri:5.1f}%   {cs:19.2f} {ci:9.2f} "
-              f"{100 * (cs - ci) / ci:5.1f}%")
+        print(
+            f"{title:36} {rs:15.0f} {ri:9.0f} {100 * (ri - rs) / ri:5.1f}%   {cs:19.2f} {ci:9.2f} "
+            f"{100 * (cs - ci) / ci:5.1f}%"
+        )
         for label, runs in (("TLS+ACL", secure), ("insecure", insecure)):
             print(f"    {label:9} " + "  ".join(f"{r:.0f}/s {c:.2f}ms" for r, c in runs))
     sys.stdout.flush()
@@ -145,11 +159,23 @@ def identity(tmp: Path, authority: Authority, role: str, policy: dict[str, Any])
 def bench_policy(roles: list[str]) -> dict[str, Any]:
     """Default deny; each role may say and hear bench/** (rules shaped like the run's)."""
     every = ["put", "declare_subscriber", "query", "reply", "declare_queryable"]
-    rules = [{"id": f"{flow}", "messages": every, "flows": [flow], "permission": "allow",
-              "key_exprs": ["bench/ping", "bench/pong"]} for flow in ("ingress", "egress")]
-    return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": [{"id": "members", "cert_common_names": roles}],
-            "policies": [{"id": "p", "rules": ["ingress", "egress"], "subjects": ["members"]}]}
+    rules = [
+        {
+            "id": f"{flow}",
+            "messages": every,
+            "flows": [flow],
+            "permission": "allow",
+            "key_exprs": ["bench/ping", "bench/pong"],
+        }
+        for flow in ("ingress", "egress")
+    ]
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": [{"id": "members", "cert_common_names": roles}],
+        "policies": [{"id": "p", "rules": ["ingress", "egress"], "subjects": ["members"]}],
+    }
 
 
 def round_trips(session: zenoh.Session, rounds: int, warmup: int = 200) -> list[float]:
@@ -197,8 +223,10 @@ def round_trips(session: zenoh.Session, rounds: int, warmup: int = 200) -> list[
 def ping_pong(rounds: int, tmp: Path) -> list[tuple[str, float, float]]:
     authority = new_authority()
     roles = ["router", "ping", "pong"]
-    ids = {"tls": {r: identity(tmp / "tls", authority, r, {"enabled": False}) for r in roles},
-           "tls + ACL": {r: identity(tmp / "acl", authority, r, bench_policy(roles)) for r in roles}}
+    ids = {
+        "tls": {r: identity(tmp / "tls", authority, r, {"enabled": False}) for r in roles},
+        "tls + ACL": {r: identity(tmp / "acl", authority, r, bench_policy(roles)) for r in roles},
+    }
     table = []
     for kind, path in (("router", "client -> router -> client"), ("peer", "peer <-> peer")):
         for link in ("tcp", "tls", "tls + ACL"):
@@ -211,11 +239,21 @@ def ping_pong(rounds: int, tmp: Path) -> list[tuple[str, float, float]]:
             try:
                 if kind == "router":
                     opened.append(zenoh.open(zenoh_config("router", listen=[endpoint], identity=own.get("router"))))
-                pong = subprocess.Popen([sys.executable, "-c", PONG, kind, endpoint, str(own.get("pong", ""))],
-                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=ROOT)
+                pong = subprocess.Popen(
+                    [sys.executable, "-c", PONG, kind, endpoint, str(own.get("pong", ""))],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    cwd=ROOT,
+                )
                 wait_ready(pong)
-                ping = zenoh.open(zenoh_config("client" if kind == "router" else "peer", connect=[endpoint],
-                                               identity=own.get("ping"), gossip=False))
+                ping = zenoh.open(
+                    zenoh_config(
+                        "client" if kind == "router" else "peer",
+                        connect=[endpoint],
+                        identity=own.get("ping"),
+                        gossip=False,
+                    )
+                )
                 opened.append(ping)
                 samples = sorted(round_trips(ping, rounds))
                 table.append((label, statistics.median(samples), samples[int(0.99 * len(samples))]))
@@ -239,15 +277,22 @@ def print_ping_pong(table: list[tuple[str, float, float]], rounds: int) -> None:
 
 def three_hosts(repeats: int, tmp: Path) -> tuple[list[float], list[float]]:
     scenario = replace(load_scenario("fig9-diamond-column"), duration_s=40.0)
-    deployment = load_deployment(ROOT / "deploy" / "examples" / "three-hosts-netns.toml",
-                                 [r.id for r in scenario.robots])
+    deployment = load_deployment(
+        ROOT / "deploy" / "examples" / "three-hosts-netns.toml", [r.id for r in scenario.robots]
+    )
     hosts: list[float] = []
     one: list[float] = []
     for _ in range(repeats):
         for into, kwargs in ((hosts, {"deployment": deployment}), (one, {"topology": "router"})):
             (tmp / "h.mcap").unlink(missing_ok=True)  # recordings are created exclusively
-            result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp / "h.mcap",
-                                     announce=lambda text: None, **kwargs)
+            result = run_distributed(
+                scenario,
+                scenario_params(scenario),
+                mode="lockstep",
+                out=tmp / "h.mcap",
+                announce=lambda text: None,
+                **kwargs,
+            )
             into.append(float(result.summary["ticks"]) / float(result.summary["wall_s"]))
             say(f"  fig9 {'3 hosts' if into is hosts else '1 host'}: {into[-1]:.0f} ticks/s")
     return hosts, one
@@ -255,20 +300,34 @@ def three_hosts(repeats: int, tmp: Path) -> tuple[list[float], list[float]]:
 
 def print_three_hosts(hosts: list[float], one: list[float]) -> None:
     print(f"\n=== 3. fig9 lockstep (40 s sim), secure, topology router, median of {len(hosts)} ===")
-    print(f"three hosts (netns, a router each): {statistics.median(hosts):.0f} ticks/s  "
-          f"[{' '.join(f'{v:.0f}' for v in hosts)}]")
-    print(f"one host (loopback, one router):    {statistics.median(one):.0f} ticks/s  "
-          f"[{' '.join(f'{v:.0f}' for v in one)}]")
+    print(
+        f"three hosts (netns, a router each): {statistics.median(hosts):.0f} ticks/s  "
+        f"[{' '.join(f'{v:.0f}' for v in hosts)}]"
+    )
+    print(
+        f"one host (loopback, one router):    {statistics.median(one):.0f} ticks/s  "
+        f"[{' '.join(f'{v:.0f}' for v in one)}]"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=3, help="lockstep runs of each kind (default 3)")
     parser.add_argument("--rounds", type=int, default=3000, help="ping-pong round trips (default 3000)")
-    parser.add_argument("--sizes", type=lambda text: [int(n) for n in text.split(",")], default=[32, 48, 64, 80],
-                        metavar="N,N,...", help="the realtime ladder's team sizes (default 32,48,64,80)")
-    parser.add_argument("--sections", type=lambda text: {int(n) for n in text.split(",")},
-                        default={1, 2, 3, 4}, metavar="N,N,...", help="which of the sections to run (default all)")
+    parser.add_argument(
+        "--sizes",
+        type=lambda text: [int(n) for n in text.split(",")],
+        default=[32, 48, 64, 80],
+        metavar="N,N,...",
+        help="the realtime ladder's team sizes (default 32,48,64,80)",
+    )
+    parser.add_argument(
+        "--sections",
+        type=lambda text: {int(n) for n in text.split(",")},
+        default={1, 2, 3, 4},
+        metavar="N,N,...",
+        help="which of the sections to run (default all)",
+    )
     args = parser.parse_args()
     print(f"bench_security: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
     with tempfile.TemporaryDirectory(prefix="bench-security-") as tmp:

@@ -38,13 +38,25 @@ from protocol.keys import Keys
 
 LIVELINESS_WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
 SAYING = ["put", "liveliness_token"]
-DECLARING = ["delete", "declare_subscriber", "query", "declare_queryable", "reply",
-             "declare_liveliness_subscriber", "liveliness_query"]
+DECLARING = [
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
 
 
 def _rule(rule_id: str, messages: Sequence[str], key_exprs: Sequence[str], flow: str = "ingress") -> dict[str, Any]:
-    return {"id": rule_id, "messages": list(messages), "flows": [flow], "permission": "allow",
-            "key_exprs": list(key_exprs)}
+    return {
+        "id": rule_id,
+        "messages": list(messages),
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": list(key_exprs),
+    }
 
 
 def _common(keys: Keys, rid: str) -> list[dict[str, Any]]:
@@ -59,19 +71,24 @@ def _common(keys: Keys, rid: str) -> list[dict[str, Any]]:
 def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
     rid = role_of_robot(robot)
     return [
-        _rule(f"{rid}-says", ["put"], [keys.state(robot), keys.cmd(robot), keys.diag(robot),
-                                       keys.robot_event(robot)]),
+        _rule(f"{rid}-says", ["put"], [keys.state(robot), keys.cmd(robot), keys.diag(robot), keys.robot_event(robot)]),
         _rule(f"{rid}-token", ["liveliness_token"], [keys.alive("robot", robot)]),
-        _rule(f"{rid}-hears", ["declare_subscriber"], [
-            keys.sense(robot), keys.state("*"), keys.team_command(), keys.control()]),
+        _rule(
+            f"{rid}-hears",
+            ["declare_subscriber"],
+            [keys.sense(robot), keys.state("*"), keys.team_command(), keys.control()],
+        ),
         *_common(keys, rid),
     ]
 
 
 def world_rules(keys: Keys, robots: Sequence[int]) -> list[dict[str, Any]]:
     return [
-        _rule("world-says", ["put"], [keys.tick(), keys.truth(), keys.world_map(), keys.control(),
-                                      keys.world_event(), *map(keys.sense, robots)]),
+        _rule(
+            "world-says",
+            ["put"],
+            [keys.tick(), keys.truth(), keys.world_map(), keys.control(), keys.world_event(), *map(keys.sense, robots)],
+        ),
         _rule("world-token", ["liveliness_token"], [keys.alive("world")]),
         _rule("world-hears", ["declare_subscriber"], [keys.cmd_all(), keys.team_command(), keys.control()]),
         *_common(keys, "world"),
@@ -88,16 +105,31 @@ def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
 
 def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
     """Every key that is put or declared as a token in a run with these robots."""
-    per_robot = [f(r) for r in robots for f in (keys.sense, keys.state, keys.cmd, keys.diag,
-                                                  keys.robot_event, lambda r: keys.alive("robot", r))]
-    return [keys.tick(), keys.truth(), keys.world_map(), keys.team_command(), keys.control(),
-            keys.event(), keys.world_event(), keys.alive("world"), keys.alive("recorder"), *per_robot]
+    per_robot = [
+        f(r)
+        for r in robots
+        for f in (keys.sense, keys.state, keys.cmd, keys.diag, keys.robot_event, lambda r: keys.alive("robot", r))
+    ]
+    return [
+        keys.tick(),
+        keys.truth(),
+        keys.world_map(),
+        keys.team_command(),
+        keys.control(),
+        keys.event(),
+        keys.world_event(),
+        keys.alive("world"),
+        keys.alive("recorder"),
+        *per_robot,
+    ]
 
 
 def relay_rules(rid: str, keys: Keys, robots: Sequence[int], flow: str = "ingress") -> list[dict[str, Any]]:
     """Everything of the run: what a router forwards (and what members may be sent)."""
-    return [_rule(f"{rid}-says", SAYING, spoken(keys, robots), flow),
-            _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow)]
+    return [
+        _rule(f"{rid}-says", SAYING, spoken(keys, robots), flow),
+        _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow),
+    ]
 
 
 def access_control(keys: Keys, robots: Sequence[int], routers: Sequence[str] = ()) -> dict[str, Any]:
@@ -108,14 +140,17 @@ def access_control(keys: Keys, robots: Sequence[int], routers: Sequence[str] = (
         "supervisor": relay_rules("supervisor", keys, robots),
         **{router: relay_rules(router, keys, robots) for router in routers},
         "world": world_rules(keys, robots),
-        "recorder": recorder_rules(keys), **{role_of_robot(r): robot_rules(keys, r) for r in robots}}
+        "recorder": recorder_rules(keys),
+        **{role_of_robot(r): robot_rules(keys, r) for r in robots},
+    }
     members = list(by_role)
     egress = relay_rules("members-egress", keys, robots, flow="egress")
     rules = [*egress, *(rule for role_rules in by_role.values() for rule in role_rules)]
     subjects = [{"id": role, "cert_common_names": [role]} for role in members]
     subjects.append({"id": "members", "cert_common_names": members})
-    policies = [{"id": f"{role}-policy", "rules": [r["id"] for r in role_rules], "subjects": [role]}
-                for role, role_rules in by_role.items()]
+    policies = [
+        {"id": f"{role}-policy", "rules": [r["id"] for r in role_rules], "subjects": [role]}
+        for role, role_rules in by_role.items()
+    ]
     policies.append({"id": "members-policy", "rules": [r["id"] for r in egress], "subjects": ["members"]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

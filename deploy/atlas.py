@@ -35,8 +35,7 @@ turn: the target moves, the team turns; stars: the shapes with a robot inside
 (diamond, both stars, hexagon) from a line start; obstacles: free in a random
 field of circles."""
 
-SMALLEST_TEAM = {"line": 3, "column": 3, "square": 4, "diamond": 4, "star-a": 4, "star-b": 4,
-                 "hexagon": 6}
+SMALLEST_TEAM = {"line": 3, "column": 3, "square": 4, "diamond": 4, "star-a": 4, "star-b": 4, "hexagon": 6}
 RADIUS = 0.1
 V_CRUISE, V_MAX = 0.2, 0.3
 BASE_S, SLACK, PER_LEVEL_S = 20.0, 1.5, 2.0
@@ -116,8 +115,9 @@ def _random_starts(rng: np.random.Generator, n: int, box: float) -> np.ndarray:
     return np.asarray(poses)
 
 
-def _circles(rng: np.random.Generator, region: tuple[float, float, float, float], density: float,
-             keep_clear: np.ndarray) -> list[tuple[float, float, float]]:
+def _circles(
+    rng: np.random.Generator, region: tuple[float, float, float, float], density: float, keep_clear: np.ndarray
+) -> list[tuple[float, float, float]]:
     """Circles of radius 0.1-0.3 m covering ``density`` of ``region``, clear of the starts."""
     xmin, ymin, xmax, ymax = region
     area = density * (xmax - xmin) * (ymax - ymin)
@@ -135,8 +135,7 @@ def _circles(rng: np.random.Generator, region: tuple[float, float, float, float]
     return circles
 
 
-def _formation(rng: np.random.Generator, names: Sequence[str],
-               max_team: int) -> tuple[str, int, float, list[Relation]]:
+def _formation(rng: np.random.Generator, names: Sequence[str], max_team: int) -> tuple[str, int, float, list[Relation]]:
     """A formation, a team size and a gap d whose geometry the scenario format accepts
     (star-b's obliques need d of about 0.45 m or more: smaller gaps are drawn again)."""
     while True:
@@ -159,8 +158,13 @@ def _valid(relations: Sequence[Relation]) -> bool:
     return True
 
 
-def _phase(at_s: float, deadline: float, formation: str | None = None, d: float | None = None,
-           target: tuple[float, float] | None = None) -> str:
+def _phase(
+    at_s: float,
+    deadline: float,
+    formation: str | None = None,
+    d: float | None = None,
+    target: tuple[float, float] | None = None,
+) -> str:
     lines = ["[[phase]]", f"at_s = {at_s:g}"]
     if formation is not None:
         lines += [f'formation = "{formation}"', f"d = {d:.3f}"]
@@ -170,8 +174,9 @@ def _phase(at_s: float, deadline: float, formation: str | None = None, d: float 
     return "\n".join(lines)
 
 
-def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
-              density: float = 0.03, max_team: int = 16) -> Case:
+def make_case(
+    family: str, index: int, atlas_seed: int, box: float = 4.0, density: float = 0.03, max_team: int = 16
+) -> Case:
     """One case of a family, drawn from (atlas_seed, family, index) alone."""
     rng = np.random.default_rng([atlas_seed, FAMILIES.index(family), index])
     seed = int(rng.integers(1, 2**31 - 1))
@@ -185,8 +190,7 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
         starts = _random_starts(rng, n, box)
         places = _places(relations, starts[0, 0], starts[0, 1], 0.0)
         first = deadline_s(list(np.hypot(*(places - starts[:, :2]).T)[1:]), relations)
-        team_toml = ["start = [" + ", ".join(
-            f"[{x:.3f}, {y:.3f}, {math.degrees(h):.1f}]" for x, y, h in starts) + "]"]
+        team_toml = ["start = [" + ", ".join(f"[{x:.3f}, {y:.3f}, {math.degrees(h):.1f}]" for x, y, h in starts) + "]"]
         phases.append(_phase(0, first, formation, d))
         last_start, last = 0.0, first
         extent = np.vstack([starts[:, :2], places])
@@ -211,14 +215,14 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
         start = "line" if family == "stars" else formation
         start_d = d if family == "switch" else 0.5
         start_relations = CATALOGUE[start](n, start_d, RADIUS)
-        team_toml = [f'start_formation = "{start}"', "start_pose = [0.0, 0.0, 0.0]",
-                     f"start_d = {start_d:.3f}"]
+        team_toml = [f'start_formation = "{start}"', "start_pose = [0.0, 0.0, 0.0]", f"start_d = {start_d:.3f}"]
         if family == "stars":
             to, new_relations = formation, relations
             at = 0.0
         else:
-            others = [f for f in CATALOGUE if f != formation and SMALLEST_TEAM[f] <= n
-                      and _valid(CATALOGUE[f](n, d, RADIUS))]
+            others = [
+                f for f in CATALOGUE if f != formation and SMALLEST_TEAM[f] <= n and _valid(CATALOGUE[f](n, d, RADIUS))
+            ]
             to = str(rng.choice(others))
             new_relations = CATALOGUE[to](n, d, RADIUS)
             phases.append(_phase(0, 15.0, formation, d))
@@ -240,45 +244,72 @@ def make_case(family: str, index: int, atlas_seed: int, box: float = 4.0,
     arena = [f"bounds = [{', '.join(f'{b:.1f}' for b in bounds)}]"]
     if circles:
         arena.append("circles = [" + ", ".join(f"[{x}, {y}, {r}]" for x, y, r in circles) + "]")
-    text = "\n".join([
-        f"# atlas family {family}, case {index}, atlas seed {atlas_seed}: {label}, "
-        f"{n} robots, d = {d} m",
-        "[scenario]", f'name = "atlas-{family}-{index:03d}"', f"duration_s = {duration:g}",
-        f"seed = {seed}", "[team]", f"count = {n}", f"radius = {RADIUS}", *team_toml,
-        "[arena]", *arena, "[target]", f"at = [{x_target}, 0.0]", *phases, ""])
+    text = "\n".join(
+        [
+            f"# atlas family {family}, case {index}, atlas seed {atlas_seed}: {label}, {n} robots, d = {d} m",
+            "[scenario]",
+            f'name = "atlas-{family}-{index:03d}"',
+            f"duration_s = {duration:g}",
+            f"seed = {seed}",
+            "[team]",
+            f"count = {n}",
+            f"radius = {RADIUS}",
+            *team_toml,
+            "[arena]",
+            *arena,
+            "[target]",
+            f"at = [{x_target}, 0.0]",
+            *phases,
+            "",
+        ]
+    )
     return Case(family, index, seed, label, n, d, len(circles), last, text)
 
 
-def run_case(case: Case, variant: str, faults: tuple[FaultRule, ...] = (),
-             compensate: bool = False, out: Path | None = None) -> Outcome:
+def run_case(
+    case: Case, variant: str, faults: tuple[FaultRule, ...] = (), compensate: bool = False, out: Path | None = None
+) -> Outcome:
     """Run one case (in a worker process) through deploy.runner.run_scenario."""
     scenario = parse_scenario(case.text)
     scenario = replace(scenario, faults=scenario.faults + faults)
     literal = variant == "literal"
     params = scenario_params(scenario, literal, {"compensate_latency": compensate} if compensate else {})
-    summary = run_scenario(scenario, params, out=out, record=out is not None,
-                           paper_literal=literal).summary
+    summary = run_scenario(scenario, params, out=out, record=out is not None, paper_literal=literal).summary
     phases = [p for p in summary["phases"] if p.get("counts", True)]
     settled = [p["settling_s"] for p in phases]
     return Outcome(
-        case.family, case.name, case.seed, variant, case.formation, case.team, case.d,
-        case.obstacles, case.deadline_s, bool(summary["converged"]),
+        case.family,
+        case.name,
+        case.seed,
+        variant,
+        case.formation,
+        case.team,
+        case.d,
+        case.obstacles,
+        case.deadline_s,
+        bool(summary["converged"]),
         math.nan if any(s is None for s in settled) else max(settled),
-        float(phases[-1]["final_error_m"]), int(summary["collisions"]),
+        float(phases[-1]["final_error_m"]),
+        int(summary["collisions"]),
         float(summary["min_separation_m"] if summary["min_separation_m"] is not None else math.inf),
-        float(summary["wall_s"]))
+        float(summary["wall_s"]),
+    )
 
 
-def make_atlas(families: Sequence[str], cases: int, atlas_seed: int, box: float = 4.0,
-               density: float = 0.03, max_team: int = 16) -> list[Case]:
+def make_atlas(
+    families: Sequence[str], cases: int, atlas_seed: int, box: float = 4.0, density: float = 0.03, max_team: int = 16
+) -> list[Case]:
     """``cases`` cases of every family; the same arguments give the same atlas anywhere."""
-    return [make_case(f, i, atlas_seed, box, density, max_team)
-            for f in families for i in range(cases)]
+    return [make_case(f, i, atlas_seed, box, density, max_team) for f in families for i in range(cases)]
 
 
 def run_atlas(
-    atlas: Sequence[Case], variants: Sequence[str], jobs: int = 2,
-    faults: tuple[FaultRule, ...] = (), compensate: bool = False, quiet: bool = False,
+    atlas: Sequence[Case],
+    variants: Sequence[str],
+    jobs: int = 2,
+    faults: tuple[FaultRule, ...] = (),
+    compensate: bool = False,
+    quiet: bool = False,
     partial: Path | None = None,
 ) -> list[Outcome]:
     """Run every case under every variant in ``jobs`` worker processes, with progress;
@@ -310,8 +341,12 @@ def run_atlas(
             if not quiet:
                 elapsed = time.perf_counter() - started
                 eta = elapsed / done * (len(todo) - done)
-                print(f"\r  {done}/{len(todo)} runs, {failed} failed  ({elapsed:.0f} s, "
-                      f"~{eta:.0f} s left)", end="", file=sys.stderr, flush=True)
+                print(
+                    f"\r  {done}/{len(todo)} runs, {failed} failed  ({elapsed:.0f} s, ~{eta:.0f} s left)",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
     if stream is not None:
         stream.close()
     if not quiet:
@@ -333,33 +368,46 @@ def family_rows(outcomes: Sequence[Outcome]) -> list[dict[str, Any]]:
             if not group:
                 continue
             settled = [o.settling_s for o in group if not math.isnan(o.settling_s)]
-            rows.append({
-                "family": family, "variant": variant, "cases": len(group),
-                "converged": sum(o.converged for o in group) / len(group),
-                "settling_median_s": _p(settled, 50), "settling_p95_s": _p(settled, 95),
-                "final_error_median_m": f"{float(np.median([o.final_error_m for o in group])):.3f}",
-                "contacts": sum(o.collisions for o in group),
-                "cases_with_contact": sum(o.collisions > 0 for o in group),
-                "smallest_separation_m": f"{min(o.min_separation_m for o in group):.3f}"})
+            rows.append(
+                {
+                    "family": family,
+                    "variant": variant,
+                    "cases": len(group),
+                    "converged": sum(o.converged for o in group) / len(group),
+                    "settling_median_s": _p(settled, 50),
+                    "settling_p95_s": _p(settled, 95),
+                    "final_error_median_m": f"{float(np.median([o.final_error_m for o in group])):.3f}",
+                    "contacts": sum(o.collisions for o in group),
+                    "cases_with_contact": sum(o.collisions > 0 for o in group),
+                    "smallest_separation_m": f"{min(o.min_separation_m for o in group):.3f}",
+                }
+            )
     return rows
 
 
 def render_markdown(outcomes: Sequence[Outcome], header: str) -> str:
-    lines = [header, "",
-             "| family | variant | cases | converged on time | settling median (s) | settling p95 (s) "
-             "| final error median (m) | contacts (cases) | smallest separation (m) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        header,
+        "",
+        "| family | variant | cases | converged on time | settling median (s) | settling p95 (s) "
+        "| final error median (m) | contacts (cases) | smallest separation (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in family_rows(outcomes):
         lines.append(
             f"| {r['family']} | {r['variant']} | {r['cases']} | {r['converged']:.1%} "
             f"| {r['settling_median_s']} | {r['settling_p95_s']} | {r['final_error_median_m']} "
-            f"| {r['contacts']} ({r['cases_with_contact']}) | {r['smallest_separation_m']} |")
+            f"| {r['contacts']} ({r['cases_with_contact']}) | {r['smallest_separation_m']} |"
+        )
     failing = [o for o in outcomes if o.variant == "corrected" and (not o.converged or o.collisions)]
     lines += ["", f"Failing corrected cases ({len(failing)}):", ""]
-    lines += [f"- `{o.case}` seed {o.seed}: {o.formation}, {o.team} robots, d = {o.d} m, "
-              f"{'settled ' + format(o.settling_s, '.1f') + ' s' if not math.isnan(o.settling_s) else 'never settled'}"
-              f" (deadline {o.deadline_s:g} s), final error {o.final_error_m:.3f} m, "
-              f"contacts {o.collisions}" for o in failing]
+    lines += [
+        f"- `{o.case}` seed {o.seed}: {o.formation}, {o.team} robots, d = {o.d} m, "
+        f"{'settled ' + format(o.settling_s, '.1f') + ' s' if not math.isnan(o.settling_s) else 'never settled'}"
+        f" (deadline {o.deadline_s:g} s), final error {o.final_error_m:.3f} m, "
+        f"contacts {o.collisions}"
+        for o in failing
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -369,8 +417,7 @@ def worst(outcomes: Sequence[Outcome], family: str, k: int) -> list[Outcome]:
     return sorted(group, key=lambda o: (-o.collisions, o.converged, -o.final_error_m))[:k]
 
 
-def plot_snapshots(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: Path,
-                   k: int = 4) -> Path:
+def plot_snapshots(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: Path, k: int = 4) -> Path:
     """A grid: per family (rows) the final poses of its k worst corrected cases, re-run recorded."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -409,8 +456,10 @@ def plot_snapshots(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: 
             ax.set_xlim(cx - span, cx + span)
             ax.set_ylim(cy - span, cy + span)
             mark = "contact" if o.collisions else "ok" if o.converged else "FAIL"
-            ax.set_title(f"{case.name} seed {case.seed}\n{o.formation}, n={o.team}, d={o.d}: "
-                         f"{mark}, e={o.final_error_m:.2f} m", fontsize=6)
+            ax.set_title(
+                f"{case.name} seed {case.seed}\n{o.formation}, n={o.team}, d={o.d}: {mark}, e={o.final_error_m:.2f} m",
+                fontsize=6,
+            )
     figure.suptitle("final poses of the worst corrected cases per family (robot 0 red)")
     path = out_dir / "worst.png"
     FigureCanvasAgg(figure)
@@ -439,8 +488,14 @@ def plot_rates(outcomes: Sequence[Outcome], out_dir: Path) -> Path:
             ax_d.plot(xs, ys, style, marker="o", color=f"C{k}", label=f"{family} {variant}")
             sizes = sorted({o.team for o in group})
             ns = np.array([o.team for o in group])
-            ax_n.plot(sizes, [ok[ns == s].mean() for s in sizes], style, marker="o", color=f"C{k}",
-                      label=f"{family} {variant}")
+            ax_n.plot(
+                sizes,
+                [ok[ns == s].mean() for s in sizes],
+                style,
+                marker="o",
+                color=f"C{k}",
+                label=f"{family} {variant}",
+            )
     ax_d.set_xlabel("gap d (m)")
     ax_n.set_xlabel("team size")
     for ax in (ax_d, ax_n):
@@ -454,8 +509,9 @@ def plot_rates(outcomes: Sequence[Outcome], out_dir: Path) -> Path:
     return path
 
 
-def write_results(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: Path,
-                  header: str, pictures: bool = True) -> list[Path]:
+def write_results(
+    atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: Path, header: str, pictures: bool = True
+) -> list[Path]:
     """atlas.csv, atlas.md, failing/<case>.toml and (``pictures``) worst.png, rates.png."""
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "atlas.csv"
@@ -479,15 +535,25 @@ def write_results(atlas: Sequence[Case], outcomes: Sequence[Outcome], out_dir: P
 
 def read_outcomes(path: Path) -> list[Outcome]:
     """The outcomes of an atlas.csv (complete or from an interrupted atlas)."""
-    kinds = {"seed": int, "team": int, "obstacles": int, "collisions": int,
-             "converged": lambda v: v == "True", "family": str, "case": str, "variant": str,
-             "formation": str}
+    kinds = {
+        "seed": int,
+        "team": int,
+        "obstacles": int,
+        "collisions": int,
+        "converged": lambda v: v == "True",
+        "family": str,
+        "case": str,
+        "variant": str,
+        "formation": str,
+    }
     with open(path, newline="") as stream:
         reader = csv.DictReader(stream)
         if reader.fieldnames != list(Outcome.__dataclass_fields__):
             raise ValueError(f"its columns are {reader.fieldnames}, not an atlas's")
-        return [Outcome(**{k: kinds.get(k, float)(v) for k, v in row.items()})  # type: ignore[operator]
-                for row in reader]
+        return [
+            Outcome(**{k: kinds.get(k, float)(v) for k, v in row.items()})  # type: ignore[operator]
+            for row in reader
+        ]
 
 
 def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
@@ -505,8 +571,7 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
 
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:
-        print(f"formations atlas: unknown family {unknown[0]!r}; choose from {', '.join(FAMILIES)}",
-              file=sys.stderr)
+        print(f"formations atlas: unknown family {unknown[0]!r}; choose from {', '.join(FAMILIES)}", file=sys.stderr)
         return 2
     if not 3 <= args.max_team <= 16:
         print(f"formations atlas: --max-team {args.max_team} is outside 3..16", file=sys.stderr)
@@ -514,12 +579,21 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
     out = args.out or Path("runs") / f"atlas-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     atlas = make_atlas(args.families, args.cases, args.seed, args.box, args.density, args.max_team)
     variants = ["corrected", "literal"] if args.compare else ["corrected"]
-    outcomes = run_atlas(atlas, variants, args.jobs or min(2, os.cpu_count() or 1), faults,
-                         args.compensate, args.quiet, out / "atlas.csv")
+    outcomes = run_atlas(
+        atlas,
+        variants,
+        args.jobs or min(2, os.cpu_count() or 1),
+        faults,
+        args.compensate,
+        args.quiet,
+        out / "atlas.csv",
+    )
     faults_text = ", ".join(f"latency {f.latency:g}, drop {f.drop:g}" for f in faults) or "none"
-    header = (f"Atlas seed {args.seed}: {args.cases} cases per family, box {args.box:g} m, "
-              f"obstacle density {args.density:g}, teams 3-{args.max_team}; link faults: "
-              f"{faults_text}{'; compensated' if args.compensate else ''}.")
+    header = (
+        f"Atlas seed {args.seed}: {args.cases} cases per family, box {args.box:g} m, "
+        f"obstacle density {args.density:g}, teams 3-{args.max_team}; link faults: "
+        f"{faults_text}{'; compensated' if args.compensate else ''}."
+    )
     paths = write_results(atlas, outcomes, out, header, pictures=not args.no_pictures)
     print(render_markdown(outcomes, header))
     print(f"{len(outcomes)} runs: {out}/ ({', '.join(p.name for p in paths)})")

@@ -34,8 +34,10 @@ EXIT_BAD_INPUT = 2
 EXIT_INCOMPLETE = 3
 """The run failed or is incomplete (ticks missing, ended before its duration): see the summary."""
 MAX_SWEEP_SEEDS = 1000
-ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$"
-                      r"|^unixsock-stream/.+$")
+ENDPOINT = re.compile(
+    r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$"
+    r"|^unixsock-stream/.+$"
+)
 
 
 def _override(text: str) -> tuple[str, float | bool]:
@@ -64,8 +66,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from deploy.sweep import render_table, sweep
 
     if not 1 <= args.seeds <= MAX_SWEEP_SEEDS:
-        raise ScenarioError(f"--seeds: the number of seeds (1..N) must be 1 to {MAX_SWEEP_SEEDS}, "
-                            f"got {args.seeds}")
+        raise ScenarioError(f"--seeds: the number of seeds (1..N) must be 1 to {MAX_SWEEP_SEEDS}, got {args.seeds}")
     if args.jobs is not None and not 1 <= args.jobs <= 256:
         raise ScenarioError(f"--jobs: must be 1 to 256, got {args.jobs}")
     if not args.latency or not args.drop:
@@ -73,17 +74,22 @@ def _sweep(args: argparse.Namespace) -> int:
     name = load_scenario(args.scenario, [Override("scenario.seed", args.seeds, "--seeds")]).name
     for latency in args.latency:  # every grid point's faults, validated as a scenario's
         for drop in args.drop:
-            load_scenario(args.scenario, [Override("fault", {"latency": latency, "drop": drop},
-                                                   f"--latency {latency:g} --drop {drop:g}")])
+            load_scenario(
+                args.scenario,
+                [Override("fault", {"latency": latency, "drop": drop}, f"--latency {latency:g} --drop {drop:g}")],
+            )
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise ScenarioError(f"--out {args.out}: not a folder: give a folder for the sweep's files")
     if args.out is not None and args.out.is_dir() and any(args.out.glob("*.mcap")):
-        raise ScenarioError(f"--out {args.out}: holds the recordings of another sweep (a run never "
-                            "overwrites one): give a new folder, or empty this one")
+        raise ScenarioError(
+            f"--out {args.out}: holds the recordings of another sweep (a run never "
+            "overwrites one): give a new folder, or empty this one"
+        )
     out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
-    outcomes, csv_path, pngs = sweep(args.scenario, args.latency, args.drop, args.seeds,
-                                     compensation, out, args.jobs, args.quiet)
+    outcomes, csv_path, pngs = sweep(
+        args.scenario, args.latency, args.drop, args.seeds, compensation, out, args.jobs, args.quiet
+    )
     print(render_table(outcomes))
     print(f"{len(outcomes)} runs: {out}/ ({csv_path.name}, {', '.join(p.name for p in pngs)})")
     return 0
@@ -101,16 +107,31 @@ def cli_faults(args: argparse.Namespace) -> list[Override]:
     """The command line's link faults as one added [[fault]] table (none if it names none)."""
     if not (args.drop or args.latency or args.jitter or args.burst or args.duplicate or args.reorder):
         if args.fault_window:
-            raise ScenarioError("--fault-window: no link fault to apply in it: add --drop, --latency, "
-                                "--jitter, --burst, --duplicate or --reorder")
+            raise ScenarioError(
+                "--fault-window: no link fault to apply in it: add --drop, --latency, "
+                "--jitter, --burst, --duplicate or --reorder"
+            )
         return []
     window = args.fault_window or (0.0, FOREVER)
     enter, leave = args.burst or (0.0, 1.0)
-    table = {"from_s": window[0], "until_s": window[1], "drop": args.drop, "latency": args.latency,
-             "jitter": args.jitter, "burst_enter": enter, "burst_exit": leave,
-             "duplicate": args.duplicate, "reorder": args.reorder}
-    return [Override("fault", table, "the link-fault options (--drop, --latency, --jitter, "
-                     "--burst, --duplicate, --reorder, --fault-window)")]
+    table = {
+        "from_s": window[0],
+        "until_s": window[1],
+        "drop": args.drop,
+        "latency": args.latency,
+        "jitter": args.jitter,
+        "burst_enter": enter,
+        "burst_exit": leave,
+        "duplicate": args.duplicate,
+        "reorder": args.reorder,
+    }
+    return [
+        Override(
+            "fault",
+            table,
+            "the link-fault options (--drop, --latency, --jitter, --burst, --duplicate, --reorder, --fault-window)",
+        )
+    ]
 
 
 def cli_overrides(args: argparse.Namespace) -> list[Override]:
@@ -132,8 +153,7 @@ def _check_out(path: Path, option: str = "--out") -> None:
     """Refuse an output path that cannot take a recording, before anything runs."""
     try:
         if path.exists() and not path.is_file():
-            raise ScenarioError(f"{option} {path}: not a regular file: give a new file name, "
-                                "e.g. runs/mine.mcap")
+            raise ScenarioError(f"{option} {path}: not a regular file: give a new file name, e.g. runs/mine.mcap")
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.exists():
             with open(path, "ab"):
@@ -143,14 +163,14 @@ def _check_out(path: Path, option: str = "--out") -> None:
                 pass
             path.unlink()
     except OSError as error:
-        raise ScenarioError(f"{option} {path}: cannot write there ({error.strerror or error}): "
-                            "give a writable file path") from None
+        raise ScenarioError(
+            f"{option} {path}: cannot write there ({error.strerror or error}): give a writable file path"
+        ) from None
 
 
 def _check_run_options(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.speed) and 0 < args.speed <= 1000):
-        raise ScenarioError(f"--speed: must be a number in (0, 1000] (sim seconds per wall second), "
-                            f"got {args.speed}")
+        raise ScenarioError(f"--speed: must be a number in (0, 1000] (sim seconds per wall second), got {args.speed}")
     if args.live is not None and not 1 <= args.live <= 65535:
         raise ScenarioError(f"--live: a TCP port is 1-65535, got {args.live}")
     if args.netns is not None and not 0 <= args.netns <= 1:
@@ -158,8 +178,9 @@ def _check_run_options(args: argparse.Namespace) -> None:
     for endpoint in args.connect:
         match = ENDPOINT.match(endpoint)
         if match is None or (match.group(3) and not 1 <= int(match.group(3)) <= 65535):
-            raise ScenarioError(f"--connect {endpoint!r}: not a Zenoh endpoint: give PROTOCOL/HOST:PORT, "
-                                "e.g. tcp/127.0.0.1:7447")
+            raise ScenarioError(
+                f"--connect {endpoint!r}: not a Zenoh endpoint: give PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447"
+            )
     if args.out is not None:
         _check_out(args.out)
 
@@ -168,125 +189,212 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="formations",
         description="Decentralized robot formations from non-linear attractor dynamics "
-                    "(Monteiro & Bicho): run, record and measure teams of robots.")
+        "(Monteiro & Bicho): run, record and measure teams of robots.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    run = sub.add_parser("run", help="run a scenario and print its measures",
-                         description="Run a scenario (default: the Fig. 9 diamond) and print "
-                                     "the measures of every phase.")
-    run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                     help=f"a scenario name in scenarios/ or a TOML file (default {DEFAULT_SCENARIO})")
-    run.add_argument("--mode", choices=["lockstep", "realtime", "inprocess"], default="lockstep",
-                     help="lockstep (default): one OS process per robot over Zenoh, the world "
-                          "waits for every agent; realtime: the same on the wall clock; "
-                          "inprocess: every node in one process, the deterministic reference")
-    run.add_argument("--speed", type=float, default=1.0, metavar="X",
-                     help="realtime: sim seconds per wall second (default 1)")
-    run.add_argument("--topology", choices=["auto", "router", "peer"], default="auto",
-                     help="router: every process a client of one router; peer: a configured mesh "
-                          "(each pair linked directly); auto (default): peer up to 16 robots without "
-                          "process faults, else router (the mesh is faster for small teams, the "
-                          "router scales and re-links a frozen or restarted agent)")
-    run.add_argument("--netns", type=float, nargs="?", const=0.0, metavar="LOSS",
-                     help="every process in its own network namespace (root; iproute2, nftables), "
-                          "optionally with this packet loss on every link, e.g. --netns 0.1")
-    run.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                     help="use the Zenoh router at ENDPOINT instead of starting one (needs --insecure)")
-    run.add_argument("--insecure", action="store_true",
-                     help="for comparison only: no certificates, no TLS, no access control; anyone "
-                          "who reaches the router can join and forge any message (docs/security.md)")
-    run.add_argument("--deploy", type=Path, metavar="FILE",
-                     help="run over several hosts as the deployment file says (docs/deployment.md)")
-    run.add_argument("--ca", type=Path, metavar="DIR",
-                     help="sign the run's certificates with the CA of `formations keys init DIR` "
-                          "(default: a CA made for the run)")
-    run.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
-                     help="pass ARG to every agent process (repeatable)")
-    run.add_argument("--world-arg", action="append", default=[], metavar="ARG",
-                     help="pass ARG to the world process (repeatable)")
+    run = sub.add_parser(
+        "run",
+        help="run a scenario and print its measures",
+        description="Run a scenario (default: the Fig. 9 diamond) and print the measures of every phase.",
+    )
+    run.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"a scenario name in scenarios/ or a TOML file (default {DEFAULT_SCENARIO})",
+    )
+    run.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime", "inprocess"],
+        default="lockstep",
+        help="lockstep (default): one OS process per robot over Zenoh, the world "
+        "waits for every agent; realtime: the same on the wall clock; "
+        "inprocess: every node in one process, the deterministic reference",
+    )
+    run.add_argument(
+        "--speed", type=float, default=1.0, metavar="X", help="realtime: sim seconds per wall second (default 1)"
+    )
+    run.add_argument(
+        "--topology",
+        choices=["auto", "router", "peer"],
+        default="auto",
+        help="router: every process a client of one router; peer: a configured mesh "
+        "(each pair linked directly); auto (default): peer up to 16 robots without "
+        "process faults, else router (the mesh is faster for small teams, the "
+        "router scales and re-links a frozen or restarted agent)",
+    )
+    run.add_argument(
+        "--netns",
+        type=float,
+        nargs="?",
+        const=0.0,
+        metavar="LOSS",
+        help="every process in its own network namespace (root; iproute2, nftables), "
+        "optionally with this packet loss on every link, e.g. --netns 0.1",
+    )
+    run.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="use the Zenoh router at ENDPOINT instead of starting one (needs --insecure)",
+    )
+    run.add_argument(
+        "--insecure",
+        action="store_true",
+        help="for comparison only: no certificates, no TLS, no access control; anyone "
+        "who reaches the router can join and forge any message (docs/security.md)",
+    )
+    run.add_argument(
+        "--deploy",
+        type=Path,
+        metavar="FILE",
+        help="run over several hosts as the deployment file says (docs/deployment.md)",
+    )
+    run.add_argument(
+        "--ca",
+        type=Path,
+        metavar="DIR",
+        help="sign the run's certificates with the CA of `formations keys init DIR` (default: a CA made for the run)",
+    )
+    run.add_argument(
+        "--agent-arg", action="append", default=[], metavar="ARG", help="pass ARG to every agent process (repeatable)"
+    )
+    run.add_argument(
+        "--world-arg", action="append", default=[], metavar="ARG", help="pass ARG to the world process (repeatable)"
+    )
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument("--duration", type=float, metavar="S", help="override the run's length (s)")
-    run.add_argument("--paper-literal", action="store_true",
-                     help="turn the corrections C1-C9 off: the equations exactly as written")
-    run.add_argument("--set", type=_override, action="append", default=[], metavar="NAME=VALUE",
-                     help="override a parameter (see `formations params`); repeatable")
-    run.add_argument("--out", type=Path, metavar="RUN.mcap",
-                     help="where to record (default: runs/<scenario>-<time>.mcap)")
+    run.add_argument(
+        "--paper-literal", action="store_true", help="turn the corrections C1-C9 off: the equations exactly as written"
+    )
+    run.add_argument(
+        "--set",
+        type=_override,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a parameter (see `formations params`); repeatable",
+    )
+    run.add_argument(
+        "--out", type=Path, metavar="RUN.mcap", help="where to record (default: runs/<scenario>-<time>.mcap)"
+    )
     run.add_argument("--no-record", action="store_true", help="--mode inprocess: measure only, write no MCAP")
-    run.add_argument("--live", nargs="?", type=int, const=8765, metavar="PORT",
-                     help="serve the Foxglove channels live while the run goes: ws://127.0.0.1:PORT "
-                          "(default 8765) for Foxglove, PORT+1 for Lichtblick (foxglove.websocket.v1); "
-                          "best with --mode realtime")
+    run.add_argument(
+        "--live",
+        nargs="?",
+        type=int,
+        const=8765,
+        metavar="PORT",
+        help="serve the Foxglove channels live while the run goes: ws://127.0.0.1:PORT "
+        "(default 8765) for Foxglove, PORT+1 for Lichtblick (foxglove.websocket.v1); "
+        "best with --mode realtime",
+    )
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
     faults = run.add_argument_group(
-        "link faults", "on every robot-to-robot link, added to the scenario's [[fault]] tables; "
-        "latency and jitter are in ticks (lockstep, inprocess) or milliseconds (realtime)")
+        "link faults",
+        "on every robot-to-robot link, added to the scenario's [[fault]] tables; "
+        "latency and jitter are in ticks (lockstep, inprocess) or milliseconds (realtime)",
+    )
     faults.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop probability")
     faults.add_argument("--latency", type=float, default=0.0, metavar="N", help="delay")
     faults.add_argument("--jitter", type=float, default=0.0, metavar="N", help="uniform +- jitter")
-    faults.add_argument("--burst", type=_pair, metavar="ENTER,EXIT",
-                        help="Gilbert-Elliott burst loss: P(good->bad), P(bad->good) per message")
+    faults.add_argument(
+        "--burst",
+        type=_pair,
+        metavar="ENTER,EXIT",
+        help="Gilbert-Elliott burst loss: P(good->bad), P(bad->good) per message",
+    )
     faults.add_argument("--duplicate", type=float, default=0.0, metavar="P")
     faults.add_argument("--reorder", type=float, default=0.0, metavar="P")
-    faults.add_argument("--fault-window", type=_pair, metavar="FROM,UNTIL",
-                        help="apply these faults only from FROM to UNTIL s")
-    faults.add_argument("--compensate", action="store_true",
-                        help="followers extrapolate their leader's state over its age")
+    faults.add_argument(
+        "--fault-window", type=_pair, metavar="FROM,UNTIL", help="apply these faults only from FROM to UNTIL s"
+    )
+    faults.add_argument(
+        "--compensate", action="store_true", help="followers extrapolate their leader's state over its age"
+    )
 
-    rep = sub.add_parser("report", help="the measures of a recorded run, from the MCAP alone",
-                         description="Recompute a run's measures from its recording (also a "
-                                     "recording cut off by a crash).")
+    rep = sub.add_parser(
+        "report",
+        help="the measures of a recorded run, from the MCAP alone",
+        description="Recompute a run's measures from its recording (also a recording cut off by a crash).",
+    )
     rep.add_argument("recording", type=Path, metavar="RUN.mcap")
     rep.add_argument("--json", action="store_true", help="one JSON object, as `run --json`")
 
-    ren = sub.add_parser("render", help="pictures of a recorded run in the paper's style",
-                         description="Snapshot panels (Fig. 6), heading-dynamics plots (Fig. 7) "
-                                     "and the formation error over time, as PNG files.")
+    ren = sub.add_parser(
+        "render",
+        help="pictures of a recorded run in the paper's style",
+        description="Snapshot panels (Fig. 6), heading-dynamics plots (Fig. 7) "
+        "and the formation error over time, as PNG files.",
+    )
     ren.add_argument("recording", type=Path, metavar="RUN.mcap")
     ren.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: next to the file)")
 
-    sw = sub.add_parser("sweep", help="run a grid of link-fault levels and plot the outcome",
-                        description="Run SCENARIO in-process (deterministic) for every latency x "
-                                    "drop x seed (x compensation), in parallel; write one MCAP per "
-                                    "run, sweep.csv and PNG plots.")
+    sw = sub.add_parser(
+        "sweep",
+        help="run a grid of link-fault levels and plot the outcome",
+        description="Run SCENARIO in-process (deterministic) for every latency x "
+        "drop x seed (x compensation), in parallel; write one MCAP per "
+        "run, sweep.csv and PNG plots.",
+    )
     sw.add_argument("scenario", help="a scenario name or file")
-    sw.add_argument("--latency", type=_floats, default=[0.0], metavar="L,...",
-                    help="link latencies in ticks (default 0)")
-    sw.add_argument("--drop", type=_floats, default=[0.0], metavar="P,...",
-                    help="drop probabilities (default 0)")
+    sw.add_argument(
+        "--latency", type=_floats, default=[0.0], metavar="L,...", help="link latencies in ticks (default 0)"
+    )
+    sw.add_argument("--drop", type=_floats, default=[0.0], metavar="P,...", help="drop probabilities (default 0)")
     sw.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds 1..N (default 3)")
-    sw.add_argument("--compensate", choices=["off", "on", "both"], default="off",
-                    help="latency compensation in the followers (default off)")
+    sw.add_argument(
+        "--compensate",
+        choices=["off", "on", "both"],
+        default="off",
+        help="latency compensation in the followers (default off)",
+    )
     sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
-    at = sub.add_parser("atlas", help="generate families of cases and run them in parallel",
-                        description="Families of generated cases (docs/atlas.md), run in-process "
-                                    "in parallel; write atlas.csv, atlas.md, the failing cases as "
-                                    "TOML and two pictures.")
-    at.add_argument("--families", type=lambda t: t.split(","), metavar="F,...",
-                    default=["free", "switch", "turn", "stars", "obstacles"],
-                    help="free, switch, turn, stars, obstacles (default: all)")
+    at = sub.add_parser(
+        "atlas",
+        help="generate families of cases and run them in parallel",
+        description="Families of generated cases (docs/atlas.md), run in-process "
+        "in parallel; write atlas.csv, atlas.md, the failing cases as "
+        "TOML and two pictures.",
+    )
+    at.add_argument(
+        "--families",
+        type=lambda t: t.split(","),
+        metavar="F,...",
+        default=["free", "switch", "turn", "stars", "obstacles"],
+        help="free, switch, turn, stars, obstacles (default: all)",
+    )
     at.add_argument("--cases", type=int, default=20, metavar="N", help="cases per family (default 20)")
     at.add_argument("--seed", type=int, default=1, help="the atlas seed (default 1)")
-    at.add_argument("--box", type=float, default=4.0, metavar="M",
-                    help="side of the start box (default 4 m)")
-    at.add_argument("--density", type=float, default=0.03, metavar="F",
-                    help="obstacles: fraction of the area covered (default 0.03)")
+    at.add_argument("--box", type=float, default=4.0, metavar="M", help="side of the start box (default 4 m)")
+    at.add_argument(
+        "--density",
+        type=float,
+        default=0.03,
+        metavar="F",
+        help="obstacles: fraction of the area covered (default 0.03)",
+    )
     at.add_argument("--max-team", type=int, default=16, metavar="N", help="largest team (default 16)")
     at.add_argument("--compare", action="store_true", help="also run every case --paper-literal")
     at.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default 2)")
     at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
     at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
     at.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    at.add_argument("--table", type=Path, metavar="CSV",
-                    help="print the tables of an atlas.csv (e.g. of an interrupted atlas) and exit")
+    at.add_argument(
+        "--table",
+        type=Path,
+        metavar="CSV",
+        help="print the tables of an atlas.csv (e.g. of an interrupted atlas) and exit",
+    )
     at.add_argument("--drop", type=float, default=0.0, metavar="P", help="link drop probability")
     at.add_argument("--latency", type=float, default=0.0, metavar="N", help="link latency (ticks)")
-    at.add_argument("--compensate", action="store_true",
-                    help="followers extrapolate their leader's state over its age")
+    at.add_argument("--compensate", action="store_true", help="followers extrapolate their leader's state over its age")
 
     for name, what in PROCESSES.items():
         sub.add_parser(name, help=what[1], add_help=False)
@@ -294,8 +402,13 @@ def _parser() -> argparse.ArgumentParser:
     add_keys_parser(sub)
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     layout = sub.add_parser("layout", help="write the Foxglove layout (import it in Foxglove's Layout menu)")
-    layout.add_argument("--out", type=Path, default=Path("formations-layout.json"), metavar="FILE",
-                        help="where to write it (default formations-layout.json; - for stdout)")
+    layout.add_argument(
+        "--out",
+        type=Path,
+        default=Path("formations-layout.json"),
+        metavar="FILE",
+        help="where to write it (default formations-layout.json; - for stdout)",
+    )
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (docs/parameters.md's)")
     return parser
@@ -303,27 +416,45 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace) -> int:
     if args.no_record and args.mode != "inprocess":
-        raise ScenarioError("--no-record works with --mode inprocess only: a distributed run is "
-                            "measured from its recording (drop --no-record, or add --mode inprocess)")
+        raise ScenarioError(
+            "--no-record works with --mode inprocess only: a distributed run is "
+            "measured from its recording (drop --no-record, or add --mode inprocess)"
+        )
     _check_run_options(args)
     scenario = load_scenario(args.scenario, cli_overrides(args))  # one validation, overrides in
     params = scenario_params(scenario, args.paper_literal)
     try:
         if args.mode == "inprocess":
-            result = run_scenario(scenario, params, mode=args.mode, out=args.out,
-                                  record=not args.no_record, paper_literal=args.paper_literal,
-                                  live_port=args.live,
-                                  progress=progress_printer(scenario, args.quiet))
+            result = run_scenario(
+                scenario,
+                params,
+                mode=args.mode,
+                out=args.out,
+                record=not args.no_record,
+                paper_literal=args.paper_literal,
+                live_port=args.live,
+                progress=progress_printer(scenario, args.quiet),
+            )
         else:
             result = run_distributed(
-                scenario, params, mode=args.mode, out=args.out, connect=args.connect,
+                scenario,
+                params,
+                mode=args.mode,
+                out=args.out,
+                connect=args.connect,
                 paper_literal=args.paper_literal,
-                extra_args={"agent": args.agent_arg,
-                            "recorder": [] if args.live is None else ["--live", str(args.live)],
-                            "world": [*args.world_arg, "--speed", str(args.speed)]},
-                progress=progress_printer(scenario, args.quiet), topology=args.topology,
-                netns_loss=args.netns, secure=not args.insecure,
-                authority=_authority(args), deployment=_deployment(args, scenario))
+                extra_args={
+                    "agent": args.agent_arg,
+                    "recorder": [] if args.live is None else ["--live", str(args.live)],
+                    "world": [*args.world_arg, "--speed", str(args.speed)],
+                },
+                progress=progress_printer(scenario, args.quiet),
+                topology=args.topology,
+                netns_loss=args.netns,
+                secure=not args.insecure,
+                authority=_authority(args),
+                deployment=_deployment(args, scenario),
+            )
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -337,13 +468,18 @@ def _authority(args: argparse.Namespace) -> Authority | None:
     if args.insecure:
         if args.ca is not None:
             raise ScenarioError("--ca and --insecure contradict each other: drop one")
-        print("formations: --insecure: for comparison only; no authentication, no encryption, "
-              "no access control: anyone who reaches the router can join the run and forge any "
-              "message", file=sys.stderr)
+        print(
+            "formations: --insecure: for comparison only; no authentication, no encryption, "
+            "no access control: anyone who reaches the router can join the run and forge any "
+            "message",
+            file=sys.stderr,
+        )
         return None
     if args.connect:
-        raise ScenarioError("--connect: a secure run starts its own router; add --insecure to use "
-                            "an existing router without authentication")
+        raise ScenarioError(
+            "--connect: a secure run starts its own router; add --insecure to use "
+            "an existing router without authentication"
+        )
     if args.ca is None:
         return None
     try:
@@ -356,8 +492,10 @@ def _deployment(args: argparse.Namespace, scenario: Scenario) -> Deployment | No
     if args.deploy is None:
         return None
     if args.mode == "inprocess" or args.insecure or args.connect or args.netns is not None:
-        raise ScenarioError("--deploy: a deployed run is distributed and secure, with its own routers: "
-                            "drop --mode inprocess, --insecure, --connect and --netns")
+        raise ScenarioError(
+            "--deploy: a deployed run is distributed and secure, with its own routers: "
+            "drop --mode inprocess, --insecure, --connect and --netns"
+        )
     return load_deployment(args.deploy, [r.id for r in scenario.robots])
 
 
@@ -369,8 +507,9 @@ def _foreign_recording(path: Path, what: str) -> Iterator[None]:
     except RecordingError:
         raise
     except (ValueError, IndexError, KeyError, TypeError) as error:
-        raise RecordingError(f"{path}: cannot {what} this recording ({error!r}); "
-                             "give a recording made by `formations run`") from None
+        raise RecordingError(
+            f"{path}: cannot {what} this recording ({error!r}); give a recording made by `formations run`"
+        ) from None
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -399,8 +538,9 @@ def _layout(out: Path) -> int:
     try:
         out.write_text(text)
     except OSError as error:
-        raise ScenarioError(f"--out {out}: cannot write the layout ({error.strerror}); "
-                            "choose a writable path") from None
+        raise ScenarioError(
+            f"--out {out}: cannot write the layout ({error.strerror}); choose a writable path"
+        ) from None
     print(out)
     return 0
 
@@ -434,8 +574,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return keys_command(args)
         if args.command == "atlas":
             from deploy import atlas
-            faults = (FaultRule(drop=args.drop, latency=args.latency),) if (
-                args.drop or args.latency) else ()
+
+            faults = (FaultRule(drop=args.drop, latency=args.latency),) if (args.drop or args.latency) else ()
             return atlas.main(args, faults)
         if args.command == "scenarios":
             for name in paper_scenarios():
@@ -462,8 +602,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"formations: the run failed: {error}", file=sys.stderr)
         return EXIT_INCOMPLETE
     except KeyboardInterrupt:
-        print("\nformations: interrupted; the recording was finished and is readable",
-              file=sys.stderr)
+        print("\nformations: interrupted; the recording was finished and is readable", file=sys.stderr)
         return 130
     return 1
 

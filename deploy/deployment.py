@@ -66,8 +66,11 @@ class Host:
 
     def processes(self) -> list[str]:
         """The supervisor's names of the processes on this host."""
-        return [*(["recorder"] if self.recorder else []), *(f"agent {r}" for r in self.robots),
-                *(["world"] if self.world else [])]
+        return [
+            *(["recorder"] if self.recorder else []),
+            *(f"agent {r}" for r in self.robots),
+            *(["world"] if self.world else []),
+        ]
 
 
 @dataclass(frozen=True)
@@ -120,8 +123,12 @@ def load_deployment(path: Path, robots: Sequence[int]) -> Deployment:
         try:
             ipaddress.ip_address(address)
         except ValueError:
-            raise _fail(path, "deployment.address", f"{address!r} is not an IP address",
-                        "give this machine's address, e.g. 10.0.0.10") from None
+            raise _fail(
+                path,
+                "deployment.address",
+                f"{address!r} is not an IP address",
+                "give this machine's address, e.g. 10.0.0.10",
+            ) from None
     tables = data.get("host", [])
     if not isinstance(tables, list) or not tables:
         raise _fail(path, "[[host]]", "no hosts", "add one [[host]] table per machine")
@@ -134,22 +141,38 @@ def load_deployment(path: Path, robots: Sequence[int]) -> Deployment:
     for h in hosts:
         for process in h.processes():
             if process in placement:
-                raise _fail(path, f"host {h.name!r}", f"{process} is also on host {placement[process].name!r}",
-                            "place every process on one host")
+                raise _fail(
+                    path,
+                    f"host {h.name!r}",
+                    f"{process} is also on host {placement[process].name!r}",
+                    "place every process on one host",
+                )
             placement[process] = h
     for process in ["world", "recorder", *(f"agent {r}" for r in robots)]:
         if process not in placement:
             what = "robots" if process.startswith("agent") else process
-            raise _fail(path, "[[host]]", f"no host runs {process}",
-                        f"add it to a host's {what}" + (" list" if what == "robots" else " = true"))
+            raise _fail(
+                path,
+                "[[host]]",
+                f"no host runs {process}",
+                f"add it to a host's {what}" + (" list" if what == "robots" else " = true"),
+            )
     extra = sorted(set(placement) - {"world", "recorder", *(f"agent {r}" for r in robots)})
     if extra:
-        raise _fail(path, f"host {placement[extra[0]].name!r}", f"{extra[0]} is not in the scenario's team",
-                    f"the team's robots are {', '.join(map(str, robots))}")
+        raise _fail(
+            path,
+            f"host {placement[extra[0]].name!r}",
+            f"{extra[0]} is not in the scenario's team",
+            f"the team's robots are {', '.join(map(str, robots))}",
+        )
     for process in ("world", "recorder"):
         if placement[process].start == "manual":
-            raise _fail(path, f"host {placement[process].name!r}", f"the {process} on a manual host",
-                        "run the world and the recorder on a netns or ssh host")
+            raise _fail(
+                path,
+                f"host {placement[process].name!r}",
+                f"the {process} on a manual host",
+                "run the world and the recorder on a netns or ssh host",
+            )
     return Deployment(path, hosts, name, port, address, placement)
 
 
@@ -159,8 +182,12 @@ def _host(path: Path, k: int, table: Any) -> Host:
         raise _fail(path, where, "not a table", "write [[host]] tables")
     name = table.get("name")
     if not isinstance(name, str) or not HOST_NAME.match(name):
-        raise _fail(path, f"{where}.name", f"{name!r} is not a host name",
-                    "1-15 lower-case letters, digits and '-', starting with a letter")
+        raise _fail(
+            path,
+            f"{where}.name",
+            f"{name!r} is not a host name",
+            "1-15 lower-case letters, digits and '-', starting with a letter",
+        )
     where = f"host {name!r}"
     for key in sorted(set(table) - HOST_KEYS):
         raise _fail(path, f"{where}.{key}", "unknown field", f"known: {', '.join(sorted(HOST_KEYS))}")
@@ -174,23 +201,28 @@ def _host(path: Path, k: int, table: Any) -> Host:
         try:
             ipaddress.ip_address(address)
         except ValueError:
-            raise _fail(path, f"{where}.address", f"{address!r} is not an IP address",
-                        "give the address its router listens on, e.g. 10.0.0.11") from None
+            raise _fail(
+                path,
+                f"{where}.address",
+                f"{address!r} is not an IP address",
+                "give the address its router listens on, e.g. 10.0.0.11",
+            ) from None
     if start != "netns" and address is None:
         raise _fail(path, f"{where}.address", "missing", f"a {start} host needs the address its router listens on")
     if start == "netns" and address is not None:
         raise _fail(path, f"{where}.address", "a netns host's address is assigned", "drop the address")
     ssh = table.get("ssh")
     if ssh is not None and (start != "ssh" or not isinstance(ssh, str)):
-        raise _fail(path, f"{where}.ssh", "only for start = \"ssh\", as a string", 'write ssh = "user@host"')
+        raise _fail(path, f"{where}.ssh", 'only for start = "ssh", as a string', 'write ssh = "user@host"')
     python = table.get("python", "python3")
     if start == "netns" and "python" in table:
         raise _fail(path, f"{where}.python", "a netns host runs this machine's Python", "drop the python")
     if not isinstance(python, str) or not python:
         raise _fail(path, f"{where}.python", f"{python!r} is not a path", 'write python = "python3"')
     robots = table.get("robots", [])
-    if not isinstance(robots, list) or not all(isinstance(r, int) and not isinstance(r, bool) and r >= 0
-                                               for r in robots):
+    if not isinstance(robots, list) or not all(
+        isinstance(r, int) and not isinstance(r, bool) and r >= 0 for r in robots
+    ):
         raise _fail(path, f"{where}.robots", f"{robots!r} is not a list of robot ids", "write robots = [0, 1]")
     flags = {}
     for key in ("world", "recorder"):

@@ -21,9 +21,15 @@ from protocol.transport import ACCESS_CONTROL
 class RunIdentities:
     """Every role's identity directory for a run, under ``base`` (made owner-only)."""
 
-    def __init__(self, base: Path, keys: Keys, robots: Sequence[int],
-                 authority: Authority | None = None, hosts: Sequence[str] = (),
-                 routers: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        base: Path,
+        keys: Keys,
+        robots: Sequence[int],
+        authority: Authority | None = None,
+        hosts: Sequence[str] = (),
+        routers: Sequence[str] = (),
+    ) -> None:
         self.base = private_dir(base)
         self.authority = authority or new_authority(f"formations run {keys.run}")
         self.hosts = list(hosts)

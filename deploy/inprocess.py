@@ -48,8 +48,14 @@ class InProcessPacer:
 
     lock = nullcontext()
 
-    def __init__(self, bus: InProcessBus, world: WorldNode, ticks: int,
-                 progress: Progress | None, between_ticks: Callable[[], None] | None) -> None:
+    def __init__(
+        self,
+        bus: InProcessBus,
+        world: WorldNode,
+        ticks: int,
+        progress: Progress | None,
+        between_ticks: Callable[[], None] | None,
+    ) -> None:
         self.bus, self.world, self.ticks = bus, world, ticks
         self.progress, self.between_ticks = progress, between_ticks
 
@@ -72,9 +78,13 @@ class InProcessPacer:
 
 
 def run_inprocess(
-    scenario: Scenario, params: Params, run: str = "inprocess",
-    progress: Progress | None = None, attach: Callable[[InProcessBus, Keys], None] | None = None,
-    config: RunConfig | None = None, between_ticks: Callable[[], None] | None = None,
+    scenario: Scenario,
+    params: Params,
+    run: str = "inprocess",
+    progress: Progress | None = None,
+    attach: Callable[[InProcessBus, Keys], None] | None = None,
+    config: RunConfig | None = None,
+    between_ticks: Callable[[], None] | None = None,
 ) -> RunOutput:
     """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers;
     ``between_ticks`` is called after every tick (it may raise to stop the run there)."""
@@ -101,5 +111,11 @@ def run_inprocess(
         world.close()
         bus.pump()  # their last reports (malformed input) to the observers
     counters = [SimpleNamespace(**a.counters()) for a in agents]
-    return RunOutput(truth=truth, ticks=ticks, wall_s=wall_s, messages=bus.delivered,
-                     links=link_totals(counters), applied=[a.state.command_seq for a in agents])
+    return RunOutput(
+        truth=truth,
+        ticks=ticks,
+        wall_s=wall_s,
+        messages=bus.delivered,
+        links=link_totals(counters),
+        applied=[a.state.command_seq for a in agents],
+    )

@@ -38,8 +38,12 @@ ROLE = re.compile(r"^(supervisor|world|recorder|robot-\d+|router-[a-z][a-z0-9-]{
 
 
 def add_keys_parser(sub: Any) -> None:
-    keys = sub.add_parser("keys", help="make a CA and the identities of a secure run",
-                          description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    keys = sub.add_parser(
+        "keys",
+        help="make a CA and the identities of a secure run",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     what = keys.add_subparsers(dest="keys_command", required=True, metavar="ACTION")
     init = what.add_parser("init", help="a new CA in DIR (ca.pem, ca-key.pem)")
     init.add_argument("dir", type=Path, metavar="DIR")
@@ -48,8 +52,13 @@ def add_keys_parser(sub: Any) -> None:
     iss.add_argument("dir", type=Path, metavar="DIR", help="the CA's directory (keys init)")
     iss.add_argument("role", help="supervisor, world, recorder or robot-<id>")
     iss.add_argument("--out", type=Path, required=True, metavar="IDENTITY")
-    iss.add_argument("--host", action="append", default=[], metavar="ADDR",
-                     help="an address or name the process listens on (repeatable; loopback always)")
+    iss.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="ADDR",
+        help="an address or name the process listens on (repeatable; loopback always)",
+    )
     iss.add_argument("--days", type=int, default=DEFAULT_DAYS, help=f"validity (default {DEFAULT_DAYS})")
     iss.add_argument("--run", help="the run's name, to write its access-control policy")
     iss.add_argument("--robots", help="the run's robot ids, e.g. 0,1,2,3 (with --run)")
@@ -63,8 +72,7 @@ def keys_command(args: argparse.Namespace) -> int:
         print(f"CA in {args.dir} (ca.pem, ca-key.pem: keep ca-key.pem on this machine only)")
         return 0
     if not ROLE.match(args.role):
-        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder, robot-<id> or "
-                        "router-<host>")
+        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder, robot-<id> or router-<host>")
     if (args.run is None) != (args.robots is None):
         raise KeysError("--run and --robots go together (the policy names the run's robots)")
     authority = load_authority(args.dir)

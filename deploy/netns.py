@@ -87,10 +87,40 @@ class NetworkNamespaces:
             if self.loss > 0:
                 percent = round(self.loss * 100)
                 _run("ip", "netns", "exec", ns, "nft", "add", "table", "inet", "formations")
-                _run("ip", "netns", "exec", ns, "nft", "add", "chain", "inet", "formations",
-                     "out", "{ type filter hook output priority 0 ; }")
-                _run("ip", "netns", "exec", ns, "nft", "add", "rule", "inet", "formations", "out",
-                     "oifname", ns_if, "numgen", "random", "mod", "100", "<", str(percent), "drop")
+                _run(
+                    "ip",
+                    "netns",
+                    "exec",
+                    ns,
+                    "nft",
+                    "add",
+                    "chain",
+                    "inet",
+                    "formations",
+                    "out",
+                    "{ type filter hook output priority 0 ; }",
+                )
+                _run(
+                    "ip",
+                    "netns",
+                    "exec",
+                    ns,
+                    "nft",
+                    "add",
+                    "rule",
+                    "inet",
+                    "formations",
+                    "out",
+                    "oifname",
+                    ns_if,
+                    "numgen",
+                    "random",
+                    "mod",
+                    "100",
+                    "<",
+                    str(percent),
+                    "drop",
+                )
         except NetnsError:
             self.close()
             raise
@@ -102,10 +132,35 @@ class NetworkNamespaces:
         ns, _ = self.hosts[name]
         _run("ip", "netns", "exec", ns, "nft", "add", "table", "inet", "formations_cut")
         for chain, hook in (("in", "input"), ("out", "output")):
-            _run("ip", "netns", "exec", ns, "nft", "add", "chain", "inet", "formations_cut", chain,
-                 f"{{ type filter hook {hook} priority -10 ; }}")
-            _run("ip", "netns", "exec", ns, "nft", "add", "rule", "inet", "formations_cut", chain,
-                 "iifname" if chain == "in" else "oifname", "!=", "lo", "drop")
+            _run(
+                "ip",
+                "netns",
+                "exec",
+                ns,
+                "nft",
+                "add",
+                "chain",
+                "inet",
+                "formations_cut",
+                chain,
+                f"{{ type filter hook {hook} priority -10 ; }}",
+            )
+            _run(
+                "ip",
+                "netns",
+                "exec",
+                ns,
+                "nft",
+                "add",
+                "rule",
+                "inet",
+                "formations_cut",
+                chain,
+                "iifname" if chain == "in" else "oifname",
+                "!=",
+                "lo",
+                "drop",
+            )
 
     def restore(self, name: str) -> None:
         """Undo ``cut``."""

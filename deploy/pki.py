@@ -68,16 +68,31 @@ def new_authority(name: str = "formations run CA", days: int = DEFAULT_DAYS) -> 
     key = ec.generate_private_key(ec.SECP256R1())
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
     now = _now()
-    cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject)
-            .public_key(key.public_key()).serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(minutes=1))
-            .not_valid_after(now + datetime.timedelta(days=days))
-            .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
-                                         content_commitment=False, key_encipherment=False,
-                                         data_encipherment=False, key_agreement=False,
-                                         encipher_only=False, decipher_only=False), critical=True)
-            .sign(key, hashes.SHA256()))
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=1))
+        .not_valid_after(now + datetime.timedelta(days=days))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                key_cert_sign=True,
+                crl_sign=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .sign(key, hashes.SHA256())
+    )
     return Authority(key, cert)
 
 
@@ -91,26 +106,37 @@ def _san(hosts: Sequence[str]) -> x509.SubjectAlternativeName:
     return x509.SubjectAlternativeName(names)
 
 
-def issue(authority: Authority, role: str, hosts: Sequence[str] = (), days: int = DEFAULT_DAYS,
-          valid_from: datetime.datetime | None = None) -> tuple[bytes, bytes]:
+def issue(
+    authority: Authority,
+    role: str,
+    hosts: Sequence[str] = (),
+    days: int = DEFAULT_DAYS,
+    valid_from: datetime.datetime | None = None,
+) -> tuple[bytes, bytes]:
     """(certificate PEM, private key PEM) for ``role`` (its common name), signed by ``authority``.
 
     Its subject alternative names are loopback and ``hosts``: every process listens (a peer
     of a mesh is dialled by the others), and TLS checks the dialled address against them."""
     key = ec.generate_private_key(ec.SECP256R1())
     start = valid_from or _now() - datetime.timedelta(minutes=1)
-    cert = (x509.CertificateBuilder()
-            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, role)]))
-            .issuer_name(authority.cert.subject)
-            .public_key(key.public_key()).serial_number(x509.random_serial_number())
-            .not_valid_before(start).not_valid_after(start + datetime.timedelta(days=days))
-            .add_extension(_san(hosts), critical=False)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                  ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-            .sign(authority.key, hashes.SHA256()))
-    key_pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                serialization.NoEncryption())
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, role)]))
+        .issuer_name(authority.cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(start)
+        .not_valid_after(start + datetime.timedelta(days=days))
+        .add_extension(_san(hosts), critical=False)
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(
+            x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False
+        )
+        .sign(authority.key, hashes.SHA256())
+    )
+    key_pem = key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
     return cert.public_bytes(serialization.Encoding.PEM), key_pem
 
 
@@ -144,8 +170,9 @@ def write_identity(directory: Path, ca_pem: bytes, cert_pem: bytes, key_pem: byt
 def save_authority(directory: Path, authority: Authority) -> None:
     """A long-lived CA: ``ca.pem`` and ``ca-key.pem`` in an owner-only directory."""
     private_dir(directory)
-    key_pem = authority.key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                          serialization.NoEncryption())
+    key_pem = authority.key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
     write_private(directory / CA_KEY, key_pem)
     write_private(directory / CA_CERT, authority.cert_pem)
 
@@ -157,8 +184,7 @@ def _read_owner_only(path: Path) -> bytes:
     except OSError as error:
         raise KeysError(f"{path}: cannot read ({error.strerror})") from None
     if mode & 0o077:
-        raise KeysError(f"{path}: readable by others (mode {mode & 0o777:o}); "
-                        f"fix it with `chmod 600 {path}`")
+        raise KeysError(f"{path}: readable by others (mode {mode & 0o777:o}); fix it with `chmod 600 {path}`")
     return data
 
 

@@ -24,18 +24,37 @@ def report(path: str | Path) -> dict[str, Any]:
         raise RecordingError(f"{path}: no phases in the run metadata ({error})") from None
     first, last = recording.publish_span_ns
     n = len(config.robots)
-    line = timeline(recording.ticks(), recording.poses(), recording.contacts(), n, config.dt,
-                    config.ticks or None, recording.complete, recording.alive())
+    line = timeline(
+        recording.ticks(),
+        recording.poses(),
+        recording.contacts(),
+        n,
+        config.dt,
+        config.ticks or None,
+        recording.complete,
+        recording.alive(),
+    )
     alive_at_end = line.alive[-1] if line.alive is not None and len(line.alive) else np.ones(n, bool)
-    applied = [recording.last_diag[i].command if i in recording.last_diag and alive_at_end[i]
-               else None for i in range(n)]
+    applied = [
+        recording.last_diag[i].command if i in recording.last_diag and alive_at_end[i] else None for i in range(n)
+    ]
     summary = summarize(
-        line.poses, line.contacts, phases, [r.radius for r in config.robots],
-        config.dt, alive=line.alive, gaps=line.gaps, applied=applied,
+        line.poses,
+        line.contacts,
+        phases,
+        [r.radius for r in config.robots],
+        config.dt,
+        alive=line.alive,
+        gaps=line.gaps,
+        applied=applied,
         reattach=bool(config.params.get("reattach_on_leader_loss", True)),
-        scenario=config.scenario, mode=run.get("mode", "?"),
-        **({"topology": run["topology"]} if "topology" in run else {}), seed=config.seed,
-        paper_literal=run.get("paper_literal") == "true", wall_s=round((last - first) / 1e9, 4))
+        scenario=config.scenario,
+        mode=run.get("mode", "?"),
+        **({"topology": run["topology"]} if "topology" in run else {}),
+        seed=config.seed,
+        paper_literal=run.get("paper_literal") == "true",
+        wall_s=round((last - first) / 1e9, 4),
+    )
     summary["links"] = link_totals(list(recording.last_diag.values()))
     summary["recording"] = str(path)
     summary["recording_finished"] = recording.complete

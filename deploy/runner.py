@@ -41,6 +41,7 @@ def default_out(scenario: Scenario) -> Path:
 @contextmanager
 def sigterm_exits() -> Iterator[None]:
     """Within the block SIGTERM raises SystemExit(143), so ``finally`` clauses run."""
+
     def handler(signum: int, frame: FrameType | None) -> None:
         raise SystemExit(128 + signum)
 
@@ -90,15 +91,24 @@ class RunResult:
 
 
 def run_metadata(scenario: Scenario, mode: str, paper_literal: bool) -> dict[str, str]:
-    return {"mode": mode, "paper_literal": json.dumps(paper_literal),
-            "phases": msgspec.json.encode(phase_specs(scenario)).decode(),
-            "duration_s": repr(scenario.duration_s)}
+    return {
+        "mode": mode,
+        "paper_literal": json.dumps(paper_literal),
+        "phases": msgspec.json.encode(phase_specs(scenario)).decode(),
+        "duration_s": repr(scenario.duration_s),
+    }
 
 
 def run_scenario(
-    scenario: Scenario, params: Params, *, mode: str = "inprocess", out: Path | None = None,
-    record: bool = True, paper_literal: bool = False,
-    progress: Callable[[int, int], None] | None = None, live_port: int | None = None,
+    scenario: Scenario,
+    params: Params,
+    *,
+    mode: str = "inprocess",
+    out: Path | None = None,
+    record: bool = True,
+    paper_literal: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    live_port: int | None = None,
 ) -> RunResult:
     """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure."""
     run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
@@ -107,8 +117,7 @@ def run_scenario(
     recorder: Recorder | None = None
     if record:
         out = claim(out or default_out(scenario), suffix_if_taken=out is None)
-        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port,
-                            claimed=True)
+        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port, claimed=True)
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:
@@ -117,19 +126,37 @@ def run_scenario(
 
     try:
         with signals_between_ticks() as check:
-            output = run_inprocess(scenario, params, run=run, progress=progress, attach=attach,
-                                   config=config, between_ticks=check)
+            output = run_inprocess(
+                scenario, params, run=run, progress=progress, attach=attach, config=config, between_ticks=check
+            )
     finally:
         if recorder is not None:
             recorder.close()
     truth = output.truth
-    line = timeline([t.tick for t in truth.truths], truth.poses(), truth.contacts(),
-                    len(scenario.robots), scenario.dt, scenario.ticks)
+    line = timeline(
+        [t.tick for t in truth.truths],
+        truth.poses(),
+        truth.contacts(),
+        len(scenario.robots),
+        scenario.dt,
+        scenario.ticks,
+    )
     summary = summarize(
-        line.poses, line.contacts, phase_specs(scenario),
-        [r.radius for r in scenario.robots], scenario.dt, gaps=line.gaps, applied=output.applied,
-        scenario=scenario.name, mode=mode, seed=scenario.seed, paper_literal=paper_literal,
-        wall_s=round(output.wall_s, 4), messages=output.messages, links=output.links)
+        line.poses,
+        line.contacts,
+        phase_specs(scenario),
+        [r.radius for r in scenario.robots],
+        scenario.dt,
+        gaps=line.gaps,
+        applied=output.applied,
+        scenario=scenario.name,
+        mode=mode,
+        seed=scenario.seed,
+        paper_literal=paper_literal,
+        wall_s=round(output.wall_s, 4),
+        messages=output.messages,
+        links=output.links,
+    )
     if out is not None:
         summary["out"] = str(out)
     return RunResult(summary, out)
@@ -150,7 +177,6 @@ def progress_printer(scenario: Scenario, quiet: bool) -> Callable[[int, int], No
         elapsed = time.perf_counter() - started
         rate = tick / elapsed if elapsed > 0 else 0.0
         text = f"  t = {tick * scenario.dt:7.1f} / {scenario.duration_s:.0f} s sim  ({rate:,.0f} ticks/s)"
-        print(f"\r{text}" if terminal else text, end="" if terminal else "\n", file=sys.stderr,
-              flush=True)
+        print(f"\r{text}" if terminal else text, end="" if terminal else "\n", file=sys.stderr, flush=True)
 
     return show

@@ -34,6 +34,7 @@ SCENARIO_DIR = Path(str(importlib.resources.files("scenarios")))
 DEFAULT_SCENARIO = "fig9-diamond-column"
 PROCESS_ACTIONS = ("kill", "freeze", "resume", "restart")
 
+
 class ScenarioError(ValueError):
     """A scenario file that cannot be run; the message says where and how to fix it."""
 
@@ -137,8 +138,11 @@ class _Where:
         if (m := re.match(r"Object missing required field `(.*)`", problem)) is not None:
             key = m.group(1)
             if not where:
-                fix = ("add at least one [[phase]] with at_s = 0 and a formation" if key == "phase"
-                       else f"add a [{key}] table")
+                fix = (
+                    "add at least one [[phase]] with at_s = 0 and a formation"
+                    if key == "phase"
+                    else f"add a [{key}] table"
+                )
                 return self.error(f"[{key}]", "missing section", fix)
             return self.error(f"{where}.{key}", "missing", f"add `{key} = ...` to [{where}]")
         problem = problem.replace("`", "")
@@ -196,13 +200,15 @@ def read_text(path: Path) -> str:
     except OSError as error:
         raise ScenarioError(f"{path}: cannot read it ({error.strerror})") from None
     if len(data) > schema.MAX_FILE_BYTES:
-        raise ScenarioError(f"{path}: larger than {schema.MAX_FILE_BYTES:,} bytes: "
-                            "a scenario is a short TOML text file")
+        raise ScenarioError(
+            f"{path}: larger than {schema.MAX_FILE_BYTES:,} bytes: a scenario is a short TOML text file"
+        )
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as error:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {error.start}): "
-                            "give a TOML scenario file, saved as UTF-8") from None
+        raise ScenarioError(
+            f"{path}: not UTF-8 text (byte {error.start}): give a TOML scenario file, saved as UTF-8"
+        ) from None
 
 
 def load_scenario(name_or_path: str, overrides: Sequence[Override] = ()) -> Scenario:
@@ -252,8 +258,7 @@ def parse_scenario(text: str, path: Path | None = None, overrides: Sequence[Over
     params = _params(w, spec.params, dt)
     radius, count = spec.team.radius, spec.team.count
     if Params(**{"dt": dt, **params}).v_max * dt >= radius:  # type: ignore[arg-type]
-        raise w.error("params.v_max", "v_max * dt must be smaller than the robot radius",
-                      "lower v_max or dt")
+        raise w.error("params.v_max", "v_max * dt must be smaller than the robot radius", "lower v_max or dt")
     sensors = _sensors(spec.sensors)
     world = _arena(w, spec.arena)
     target = _inside(w, "target.at", spec.target.at, world, 0.0)
@@ -264,11 +269,21 @@ def parse_scenario(text: str, path: Path | None = None, overrides: Sequence[Over
     process_faults = _process_faults(w, spec.process_fault, count, duration_s, cut)
     stem = re.sub(r"[^A-Za-z0-9._-]", "_", path.stem) if path else "scenario"
     return Scenario(
-        faults=faults, process_faults=process_faults,
-        name=meta.name or stem, path=path, text=text,
-        description=meta.description, duration_s=duration_s,
-        seed=meta.seed, dt=dt, robots=robots, world=world,
-        target=target, sensors=sensors, phases=phases, params=params,
+        faults=faults,
+        process_faults=process_faults,
+        name=meta.name or stem,
+        path=path,
+        text=text,
+        description=meta.description,
+        duration_s=duration_s,
+        seed=meta.seed,
+        dt=dt,
+        robots=robots,
+        world=world,
+        target=target,
+        sensors=sensors,
+        phases=phases,
+        params=params,
     )
 
 
@@ -285,7 +300,11 @@ def _faults(w: _Where, tables: Sequence[schema.FaultTable]) -> tuple[FaultRule, 
 
 
 def _process_faults(
-    w: _Where, tables: Sequence[schema.ProcessFaultTable], count: int, duration_s: float, cut: bool,
+    w: _Where,
+    tables: Sequence[schema.ProcessFaultTable],
+    count: int,
+    duration_s: float,
+    cut: bool,
 ) -> tuple[ProcessFault, ...]:
     faults = []
     for k, table in enumerate(tables):
@@ -307,8 +326,7 @@ def _params(w: _Where, table: dict[str, float | bool], dt: float) -> dict[str, f
         if key == "dt":
             raise w.error("params.dt", "dt is the scenario's field", "set `dt = ...` in [scenario]")
         if key not in known:
-            raise w.error(f"params.{key}", "unknown parameter",
-                          suggest(key, known) + "; see `formations params`")
+            raise w.error(f"params.{key}", "unknown parameter", suggest(key, known) + "; see `formations params`")
         default = getattr(Params(), key)
         if isinstance(default, bool) and not isinstance(value, bool):
             raise w.error(f"params.{key}", f"expected true or false, got {value!r}")
@@ -319,17 +337,24 @@ def _params(w: _Where, table: dict[str, float | bool], dt: float) -> dict[str, f
         Params(**{"dt": dt, **out})  # type: ignore[arg-type]
     except ValueError as error:
         named = re.search(r"parameter (\w+)", str(error))
-        raise w.error(f"params.{named.group(1)}" if named else "params", str(error),
-                      "give a finite number in the parameter's range (`formations params`)") from None
+        raise w.error(
+            f"params.{named.group(1)}" if named else "params",
+            str(error),
+            "give a finite number in the parameter's range (`formations params`)",
+        ) from None
     return out
 
 
 def _sensors(table: SensorsTable) -> SensorSpec:
     count, span = table.count, math.radians(table.span_deg)
     zeta = [0.0] if count == 1 else [-span / 2 + span * k / (count - 1) for k in range(count)]
-    return SensorSpec(zeta=zeta, sector_width=math.radians(table.sector_deg),
-                      rays_per_sensor=table.rays, range_m=table.range_m,
-                      noise_std_m=table.noise_std_m)
+    return SensorSpec(
+        zeta=zeta,
+        sector_width=math.radians(table.sector_deg),
+        rays_per_sensor=table.rays,
+        range_m=table.range_m,
+        noise_std_m=table.noise_std_m,
+    )
 
 
 def _arena(w: _Where, table: ArenaTable) -> WorldMap:
@@ -348,15 +373,17 @@ def _arena(w: _Where, table: ArenaTable) -> WorldMap:
     return WorldMap(bounds=bounds, circles=list(table.circles), polygons=polygons)
 
 
-def _inside(w: _Where, where: str, point: tuple[float, float], world: WorldMap,
-            margin: float) -> tuple[float, float]:
+def _inside(w: _Where, where: str, point: tuple[float, float], world: WorldMap, margin: float) -> tuple[float, float]:
     """``point`` if it lies inside the arena's walls, ``margin`` away from them."""
     xmin, ymin, xmax, ymax = world.bounds
     x, y = point
     if not (xmin + margin <= x <= xmax - margin and ymin + margin <= y <= ymax - margin):
-        raise w.error(where, f"({x:g}, {y:g}) is outside the arena {list(world.bounds)}"
-                      + (f" (less than the radius {margin:g} m from a wall)" if margin else ""),
-                      "move it inside arena.bounds, or widen the bounds")
+        raise w.error(
+            where,
+            f"({x:g}, {y:g}) is outside the arena {list(world.bounds)}"
+            + (f" (less than the radius {margin:g} m from a wall)" if margin else ""),
+            "move it inside arena.bounds, or widen the bounds",
+        )
     return (x, y)
 
 
@@ -381,19 +408,33 @@ def _free(w: _Where, robots: Sequence[RobotSpec], world: WorldMap) -> None:
         _inside(w, where, (r.x, r.y), world, r.radius)
         for k, (cx, cy, cr) in enumerate(world.circles):
             if math.hypot(r.x - cx, r.y - cy) < cr + r.radius:
-                raise w.error(where, f"robot {r.id} at ({r.x:g}, {r.y:g}) overlaps arena.circles[{k}]",
-                              "move the start or the obstacle")
+                raise w.error(
+                    where,
+                    f"robot {r.id} at ({r.x:g}, {r.y:g}) overlaps arena.circles[{k}]",
+                    "move the start or the obstacle",
+                )
         for k, poly in enumerate(world.polygons):
             if _distance_to_polygon(r.x, r.y, poly) < r.radius:
-                raise w.error(where, f"robot {r.id} at ({r.x:g}, {r.y:g}) overlaps obstacle polygon {k} "
-                              "(arena.polygons, then arena.boxes)", "move the start or the obstacle")
-    _apart(w, "team.start", [(r.x, r.y) for r in robots], [r.radius for r in robots],
-           "robots {i} and {j} start {gap:.3f} m apart (centre to centre); bodies of radius "
-           "{radius:g} m need at least {need:.3f} m", "space the start poses further apart")
+                raise w.error(
+                    where,
+                    f"robot {r.id} at ({r.x:g}, {r.y:g}) overlaps obstacle polygon {k} "
+                    "(arena.polygons, then arena.boxes)",
+                    "move the start or the obstacle",
+                )
+    _apart(
+        w,
+        "team.start",
+        [(r.x, r.y) for r in robots],
+        [r.radius for r in robots],
+        "robots {i} and {j} start {gap:.3f} m apart (centre to centre); bodies of radius "
+        "{radius:g} m need at least {need:.3f} m",
+        "space the start poses further apart",
+    )
 
 
-def _apart(w: _Where, where: str, points: Sequence[tuple[float, float]], radii: Sequence[float],
-           problem: str, fix: str) -> None:
+def _apart(
+    w: _Where, where: str, points: Sequence[tuple[float, float]], radii: Sequence[float], problem: str, fix: str
+) -> None:
     """Every two points at least the sum of their radii apart (no two bodies overlap)."""
     order = sorted(range(len(points)), key=lambda k: points[k][0])
     widest = 2 * max(radii, default=0.0)
@@ -404,8 +445,7 @@ def _apart(w: _Where, where: str, points: Sequence[tuple[float, float]], radii: 
             gap = math.hypot(points[i][0] - points[j][0], points[i][1] - points[j][1])
             need = radii[i] + radii[j]
             if gap < need - 1e-9:
-                raise w.error(where, problem.format(i=min(i, j), j=max(i, j), gap=gap, need=need,
-                                                    radius=radii[i]), fix)
+                raise w.error(where, problem.format(i=min(i, j), j=max(i, j), gap=gap, need=need, radius=radii[i]), fix)
 
 
 def _relations(
@@ -416,12 +456,19 @@ def _relations(
         rels = []
         for k, table in enumerate(phase.relations):
             if (table.kind is None) != (table.leader is None):
-                raise w.error(f"{where}.relations[{k}]", "a follower needs both `leader` and `kind`; "
-                              "the team leader has neither")
-            rels.append(Relation(
-                robot=table.robot, leader=table.leader, kind=table.kind,
-                d=table.d if table.d is not None else d,
-                theta=math.radians(table.theta_deg), side=table.side))
+                raise w.error(
+                    f"{where}.relations[{k}]", "a follower needs both `leader` and `kind`; the team leader has neither"
+                )
+            rels.append(
+                Relation(
+                    robot=table.robot,
+                    leader=table.leader,
+                    kind=table.kind,
+                    d=table.d if table.d is not None else d,
+                    theta=math.radians(table.theta_deg),
+                    side=table.side,
+                )
+            )
         return phase.formation or "custom", tuple(sorted(rels, key=lambda r: r.robot))
     if phase.formation is None:
         return None
@@ -442,8 +489,13 @@ def _relations(
 
 
 def _phases(
-    w: _Where, tables: Sequence[PhaseTable], count: int, radius: float, world: WorldMap,
-    duration_s: float, cut: bool,
+    w: _Where,
+    tables: Sequence[PhaseTable],
+    count: int,
+    radius: float,
+    world: WorldMap,
+    duration_s: float,
+    cut: bool,
 ) -> tuple[Phase, ...]:
     phases: list[Phase] = []
     radii = {i: radius for i in range(count)}
@@ -467,14 +519,28 @@ def _phases(
             validate_team(chosen[1], radii)
         except ValueError as error:
             raise w.error(where, str(error)) from None
-        _apart(w, where, place(chosen[1], (0.0, 0.0, 0.0), radius), [radius] * count,
-               "robots {i} and {j} have desired places {gap:.3f} m apart (centre to centre); "
-               "bodies of radius {radius:g} m need at least {need:.3f} m",
-               "change the relations (e.g. the sides of a line chain) or the gap d")
+        _apart(
+            w,
+            where,
+            place(chosen[1], (0.0, 0.0, 0.0), radius),
+            [radius] * count,
+            "robots {i} and {j} have desired places {gap:.3f} m apart (centre to centre); "
+            "bodies of radius {radius:g} m need at least {need:.3f} m",
+            "change the relations (e.g. the sides of a line chain) or the gap d",
+        )
         tgt = _inside(w, f"{where}.target", table.target, world, 0.0) if table.target else None
-        phases.append(Phase(at_s=at_s, formation=chosen[0], relations=chosen[1], target=tgt,
-                            converge_within_s=table.converge_within_s, hold_s=table.hold_s,
-                            tolerance=table.tolerance, judged=table.judged))
+        phases.append(
+            Phase(
+                at_s=at_s,
+                formation=chosen[0],
+                relations=chosen[1],
+                target=tgt,
+                converge_within_s=table.converge_within_s,
+                hold_s=table.hold_s,
+                tolerance=table.tolerance,
+                judged=table.judged,
+            )
+        )
     return tuple(phases)
 
 
@@ -482,13 +548,21 @@ def _start(w: _Where, team: TeamTable) -> tuple[RobotSpec, ...]:
     count, radius = team.count, team.radius
     if team.start is not None:
         if len(team.start) != count:
-            raise w.error("team.start", f"lists {len(team.start)} poses for {count} robots",
-                          "give one [x, y, heading_deg] per robot")
-        return tuple(RobotSpec(id=i, radius=radius, x=x, y=y, phi=math.radians(h))
-                     for i, (x, y, h) in enumerate(team.start))
+            raise w.error(
+                "team.start",
+                f"lists {len(team.start)} poses for {count} robots",
+                "give one [x, y, heading_deg] per robot",
+            )
+        return tuple(
+            RobotSpec(id=i, radius=radius, x=x, y=y, phi=math.radians(h)) for i, (x, y, h) in enumerate(team.start)
+        )
     if team.start_formation is None:
-        raise w.error("team.start", "missing", "give `start = [[x, y, heading_deg], ...]` or "
-                      "`start_formation = \"line\"` with `start_pose = [x, y, heading_deg]`")
+        raise w.error(
+            "team.start",
+            "missing",
+            "give `start = [[x, y, heading_deg], ...]` or "
+            '`start_formation = "line"` with `start_pose = [x, y, heading_deg]`',
+        )
     x0, y0, h0 = team.start_pose
     name, d = team.start_formation, team.start_d
     if name not in CATALOGUE:
@@ -502,11 +576,15 @@ def _start(w: _Where, team: TeamTable) -> tuple[RobotSpec, ...]:
             rels = CATALOGUE[name](count, d, radius)
     except (TypeError, ValueError) as error:
         raise w.error("team.start_formation", str(error)) from None
-    return tuple(RobotSpec(id=i, radius=radius, x=p[0], y=p[1], phi=math.radians(h0))
-                 for i, p in enumerate(place(rels, (x0, y0, math.radians(h0)), radius)))
+    return tuple(
+        RobotSpec(id=i, radius=radius, x=p[0], y=p[1], phi=math.radians(h0))
+        for i, p in enumerate(place(rels, (x0, y0, math.radians(h0)), radius))
+    )
+
 
 def place(
-    relations: tuple[Relation, ...] | list[Relation], leader_pose: tuple[float, float, float],
+    relations: tuple[Relation, ...] | list[Relation],
+    leader_pose: tuple[float, float, float],
     radius: float,
 ) -> list[tuple[float, float]]:
     """Every robot at its desired position, all with the leader's heading."""

@@ -66,10 +66,12 @@ class TeamTable(Table, frozen=True, kw_only=True, forbid_unknown_fields=True):
 
 class ArenaTable(Table, frozen=True, kw_only=True, forbid_unknown_fields=True):
     bounds: tuple[Coord, Coord, Coord, Coord]
-    circles: Annotated[list[tuple[Coord, Coord, Annotated[float, Meta(gt=0.0, le=MAX_COORD_M)]]],
-                       Meta(max_length=MAX_OBSTACLES)] = []
-    polygons: Annotated[list[Annotated[list[Point2], Meta(min_length=3, max_length=1000)]],
-                        Meta(max_length=MAX_OBSTACLES)] = []
+    circles: Annotated[
+        list[tuple[Coord, Coord, Annotated[float, Meta(gt=0.0, le=MAX_COORD_M)]]], Meta(max_length=MAX_OBSTACLES)
+    ] = []
+    polygons: Annotated[
+        list[Annotated[list[Point2], Meta(min_length=3, max_length=1000)]], Meta(max_length=MAX_OBSTACLES)
+    ] = []
     boxes: Annotated[list[tuple[Coord, Coord, Coord, Coord]], Meta(max_length=MAX_OBSTACLES)] = []
 
 
@@ -147,8 +149,15 @@ class ScenarioFile(Table, frozen=True, kw_only=True, forbid_unknown_fields=True)
 
 
 TABLES: dict[str, type[Table]] = {
-    "": ScenarioFile, "scenario": ScenarioTable, "team": TeamTable, "arena": ArenaTable,
-    "target": TargetTable, "sensors": SensorsTable, "phase": PhaseTable, "relations": RelationTable,
-    "fault": FaultTable, "process_fault": ProcessFaultTable,
+    "": ScenarioFile,
+    "scenario": ScenarioTable,
+    "team": TeamTable,
+    "arena": ArenaTable,
+    "target": TargetTable,
+    "sensors": SensorsTable,
+    "phase": PhaseTable,
+    "relations": RelationTable,
+    "fault": FaultTable,
+    "process_fault": ProcessFaultTable,
 }
 """The table a path's last named part refers to (for did-you-mean on unknown keys)."""

@@ -28,8 +28,13 @@ class Timeline:
 
 
 def timeline(
-    ticks: Sequence[int], poses: NDArray[np.float64], contacts: Sequence[Sequence[tuple[int, str, int]]],
-    robots: int, dt: float, expected_ticks: int | None, finished: bool = True,
+    ticks: Sequence[int],
+    poses: NDArray[np.float64],
+    contacts: Sequence[Sequence[tuple[int, str, int]]],
+    robots: int,
+    dt: float,
+    expected_ticks: int | None,
+    finished: bool = True,
     alive: NDArray[np.bool_] | None = None,
 ) -> Timeline:
     """Rows by tick (a repeated tick keeps its first record) and the gaps: from, to, why.
@@ -54,8 +59,16 @@ def timeline(
     gaps: list[dict[str, Any]] = []
 
     def gap(first: int, end: int, why: str) -> None:
-        gaps.append({"from_tick": first, "to_tick": end - 1, "from_s": round(first * dt, 9),
-                     "to_s": round((end - 1) * dt, 9), "ticks": end - first, "why": why})
+        gaps.append(
+            {
+                "from_tick": first,
+                "to_tick": end - 1,
+                "from_s": round(first * dt, 9),
+                "to_s": round((end - 1) * dt, 9),
+                "ticks": end - first,
+                "why": why,
+            }
+        )
 
     missing = np.flatnonzero(~seen)
     if len(missing):
@@ -66,16 +79,29 @@ def timeline(
     if last < expected:
         gap(last + 1, expected + 1, GAP_ENDED_EARLY if finished else GAP_CUT_OFF)
     elif not finished:
-        gaps.append({"from_tick": last, "to_tick": last, "from_s": round(last * dt, 9),
-                     "to_s": round(last * dt, 9), "ticks": 0, "why": GAP_CUT_OFF})
+        gaps.append(
+            {
+                "from_tick": last,
+                "to_tick": last,
+                "from_s": round(last * dt, 9),
+                "to_s": round(last * dt, 9),
+                "ticks": 0,
+                "why": GAP_CUT_OFF,
+            }
+        )
     return Timeline(out, out_contacts, out_alive, gaps)
 
 
 def summarize(
-    poses: NDArray[np.float64], contacts: Sequence[Sequence[tuple[int, str, int]]],
-    phases: Sequence[PhaseSpec], radii: Sequence[float], dt: float,
-    alive: NDArray[np.bool_] | None = None, reattach: bool = True,
-    gaps: Sequence[dict[str, Any]] = (), applied: Sequence[int | None] | None = None,
+    poses: NDArray[np.float64],
+    contacts: Sequence[Sequence[tuple[int, str, int]]],
+    phases: Sequence[PhaseSpec],
+    radii: Sequence[float],
+    dt: float,
+    alive: NDArray[np.bool_] | None = None,
+    reattach: bool = True,
+    gaps: Sequence[dict[str, Any]] = (),
+    applied: Sequence[int | None] | None = None,
     **header: Any,
 ) -> dict[str, Any]:
     """The JSON summary: header fields, then completeness, collisions, separation and phases.
@@ -152,11 +178,15 @@ def render_text(summary: dict[str, Any]) -> str:
     if "out" in summary:
         lines.append(f"  recording: {summary['out']}")
     for gap in summary.get("gaps", []):
-        lines.append(f"  INCOMPLETE: ticks {gap['from_tick']}-{gap['to_tick']} "
-                     f"({gap['from_s']:.2f}-{gap['to_s']:.2f} s): {gap['why']}")
+        lines.append(
+            f"  INCOMPLETE: ticks {gap['from_tick']}-{gap['to_tick']} "
+            f"({gap['from_s']:.2f}-{gap['to_s']:.2f} s): {gap['why']}"
+        )
     if any(not p.get("counts", True) for p in summary["phases"]):
-        lines.append("  (passing: not judged: a phase the scenario marks `judged = false`, or a part of "
-                     "a phase that a later loss or return ended)")
+        lines.append(
+            "  (passing: not judged: a phase the scenario marks `judged = false`, or a part of "
+            "a phase that a later loss or return ended)"
+        )
     if not summary.get("complete", True):
         lines.append("complete: NO (the verdict cannot be yes)")
     lines.append("converged: " + ("yes, every phase on time" if summary["converged"] else "NO"))

@@ -113,15 +113,25 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, scenario: Scenario, params: Params, mode: str, out: Path,
-                 connect: Sequence[str] = (), paper_literal: bool = False,
-                 extra_args: dict[str, list[str]] | None = None,
-                 announce: Callable[[str], None] | None = None, topology: str = "auto",
-                 testbed: NetworkNamespaces | None = None, secure: bool = True,
-                 authority: Authority | None = None, deployment: Deployment | None = None) -> None:
-        self.topology = resolve_topology(topology, len(scenario.robots),
-                                         testbed is not None or deployment is not None,
-                                         bool(scenario.process_faults))
+    def __init__(
+        self,
+        scenario: Scenario,
+        params: Params,
+        mode: str,
+        out: Path,
+        connect: Sequence[str] = (),
+        paper_literal: bool = False,
+        extra_args: dict[str, list[str]] | None = None,
+        announce: Callable[[str], None] | None = None,
+        topology: str = "auto",
+        testbed: NetworkNamespaces | None = None,
+        secure: bool = True,
+        authority: Authority | None = None,
+        deployment: Deployment | None = None,
+    ) -> None:
+        self.topology = resolve_topology(
+            topology, len(scenario.robots), testbed is not None or deployment is not None, bool(scenario.process_faults)
+        )
         self.placement = Placement(deployment, testbed, deployment.address) if deployment else None
         if self.placement is not None and not secure:
             raise SupervisorError("a deployed run is secure: drop --insecure")
@@ -129,21 +139,30 @@ class Supervisor:
         self.scenario, self.params, self.mode, self.out = scenario, params, mode, out
         self.run = f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_")
         self.keys = Keys(self.run)
-        self.config = run_config(scenario, self.run, params,
-                                 {**run_metadata(scenario, mode, paper_literal),
-                                  "topology": self.topology})
+        self.config = run_config(
+            scenario, self.run, params, {**run_metadata(scenario, mode, paper_literal), "topology": self.topology}
+        )
         self._logs = tempfile.TemporaryDirectory(prefix="formations-")  # owner-only (mkdtemp)
         self.identities: RunIdentities | None = None
         if secure:
             if connect:
-                raise SupervisorError("a secure run starts its own router: drop --connect, or add "
-                                      "--insecure to use a router without authentication")
-            hosts = ([testbed.router_address] if testbed is not None else []) if self.placement is None \
+                raise SupervisorError(
+                    "a secure run starts its own router: drop --connect, or add "
+                    "--insecure to use a router without authentication"
+                )
+            hosts = (
+                ([testbed.router_address] if testbed is not None else [])
+                if self.placement is None
                 else self.placement.all_addresses()
+            )
             self.identities = RunIdentities(
-                Path(self._logs.name) / "keys", self.keys, [r.id for r in scenario.robots],
-                authority, hosts=hosts,
-                routers=[_role(r) for r in self.placement.routers()] if self.placement else ())
+                Path(self._logs.name) / "keys",
+                self.keys,
+                [r.id for r in scenario.robots],
+                authority,
+                hosts=hosts,
+                routers=[_role(r) for r in self.placement.routers()] if self.placement else (),
+            )
         own = self.identities.directory("supervisor") if self.identities else None
         self.protocol = scheme(own)
         if connect:
@@ -155,12 +174,12 @@ class Supervisor:
         elif testbed is not None:  # the router on the bridge, every child in its namespace
             port = free_tcp_endpoint().rsplit(":", 1)[1]
             self.endpoints = [f"{self.protocol}/{testbed.router_address}:{port}"]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
-                                             gossip=own is None))
+            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own, gossip=own is None))
         else:
             self.endpoints = [free_tcp_endpoint(protocol=self.protocol)]
-            self.bus = ZenohBus(zenoh_config("router", listen=self.endpoints, identity=own,
-                                             gossip=own is None))  # a secure run never gossips
+            self.bus = ZenohBus(
+                zenoh_config("router", listen=self.endpoints, identity=own, gossip=own is None)
+            )  # a secure run never gossips
         self.extra = extra_args or {}
         self.announce = announce or (lambda text: print(text, file=sys.stderr))
         self.children: list[Child] = []
@@ -182,7 +201,7 @@ class Supervisor:
         self._appearances: dict[str, int] = {}
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
-        name = key[len(self.keys.alive("")):].strip("/")
+        name = key[len(self.keys.alive("")) :].strip("/")
         (self.alive.add if alive else self.alive.discard)(name)
         if alive:
             self._appearances[name] = self._appearances.get(name, 0) + 1
@@ -230,12 +249,19 @@ class Supervisor:
         assert self.placement is not None
         identity = self.identities.directory(_role(name)) if self.identities else None
         try:
-            argv = self.placement.command(name, module, [
-                *args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
-                identity, sys.executable, self.run)
+            argv = self.placement.command(
+                name,
+                module,
+                [*args, *self.placement.transport(name), *self.extra.get(name.split()[0], [])],
+                identity,
+                sys.executable,
+                self.run,
+            )
         except subprocess.CalledProcessError as error:  # ssh hosts: copying the identity failed
-            raise SupervisorError(f"{name}: `{' '.join(map(str, error.cmd))}` failed: "
-                                  f"{(error.stderr or b'').decode(errors='replace').strip()}") from None
+            raise SupervisorError(
+                f"{name}: `{' '.join(map(str, error.cmd))}` failed: "
+                f"{(error.stderr or b'').decode(errors='replace').strip()}"
+            ) from None
         except FileNotFoundError as error:
             raise SupervisorError(f"{name}: {error.filename} is not installed") from None
         if isinstance(argv, str):
@@ -246,8 +272,9 @@ class Supervisor:
     def _popen(self, name: str, argv: list[str]) -> Child:
         log_path = Path(self._logs.name) / f"{name.replace(' ', '-')}.log"
         with open(log_path, "wb") as log_file:
-            process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log_file,
-                                       stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+            process = subprocess.Popen(
+                argv, stdout=subprocess.DEVNULL, stderr=log_file, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent
+            )
         child = Child(name, argv, process, log_path)
         self.children.append(child)
         self.announce(f"  started {name} (pid {process.pid})")
@@ -263,7 +290,7 @@ class Supervisor:
             self._peer_endpoints[name] = free_tcp_endpoint(protocol=self.protocol)
         own = self._peer_endpoints[name]
         names = list(self._peer_endpoints)
-        earlier = [self._peer_endpoints[other] for other in names[:names.index(name)]]
+        earlier = [self._peer_endpoints[other] for other in names[: names.index(name)]]
         return ["--no-gossip", "--listen", own, *[a for e in earlier for a in ("--connect", e)]]
 
     def _check_children(self) -> None:
@@ -273,7 +300,8 @@ class Supervisor:
             if code is not None and code != 0 and child.process.pid not in self.killed:
                 raise SupervisorError(
                     f"{child.name} (pid {child.process.pid}) exited with status {code}:\n"
-                    f"{child.error_tail() or '(no output)'}")
+                    f"{child.error_tail() or '(no output)'}"
+                )
 
     def _wait_until(self, done: Callable[[], bool], failure: Callable[[], str], timeout_s: float) -> None:
         """Wait on liveliness changes until ``done()``; SupervisorError(failure()) after timeout_s."""
@@ -288,10 +316,12 @@ class Supervisor:
     def _wait_alive(self, names: set[str], timeout_s: float) -> None:
         def failure() -> str:
             missing = sorted(names - self.alive)
-            tails = [f"{c.name}: {c.error_tail(3) or '(no output)'}" for c in self.children
-                     if c.name.replace("agent ", "robot/") in missing]
-            return "\n".join([f"no liveliness from {', '.join(missing)} within {timeout_s:.0f} s",
-                              *tails])
+            tails = [
+                f"{c.name}: {c.error_tail(3) or '(no output)'}"
+                for c in self.children
+                if c.name.replace("agent ", "robot/") in missing
+            ]
+            return "\n".join([f"no liveliness from {', '.join(missing)} within {timeout_s:.0f} s", *tails])
 
         self._wait_until(lambda: names <= self.alive, failure, timeout_s)
 
@@ -299,14 +329,23 @@ class Supervisor:
         base = ["--run", self.run]
         for router in self.placement.routers() if self.placement else []:
             self._spawn(router, "deploy.router", [])
-        self._spawn("recorder", "recording.process",
-                    [*base, "--out", str(self.out), "--claimed", "--start-ns", str(time.time_ns()),
-                     *(RECORDER_IDLE if self.mode == "lockstep" else ())])
+        self._spawn(
+            "recorder",
+            "recording.process",
+            [
+                *base,
+                "--out",
+                str(self.out),
+                "--claimed",
+                "--start-ns",
+                str(time.time_ns()),
+                *(RECORDER_IDLE if self.mode == "lockstep" else ()),
+            ],
+        )
         if self.topology != "peer":  # (a peer goes live only once linked to all the others)
             self._wait_alive({"recorder"}, START_TIMEOUT_S)
         for robot in self.config.robots:
-            self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id),
-                                                        "--mode", self.mode])
+            self._spawn(f"agent {robot.id}", "agents", [*base, "--id", str(robot.id), "--mode", self.mode])
         self._spawn("world", "world", [*base, "--mode", self.mode])
         expected = {"recorder", "world"} | {f"robot/{r.id}" for r in self.config.robots}
         manual = self.placement is not None and self.placement.deployment.uses_manual()
@@ -319,8 +358,7 @@ class Supervisor:
     def event(self, text: str, level: str = "info") -> None:
         """A line on the recording's /events, at the current sim time."""
         self.announce(f"  {text}")
-        self.bus.publish(self.keys.event(), encode(Event(
-            t_s=self.tick * self.config.dt, text=text, level=level)))  # type: ignore[arg-type]
+        self.bus.publish(self.keys.event(), encode(Event(t_s=self.tick * self.config.dt, text=text, level=level)))  # type: ignore[arg-type]
 
     def _agent(self, robot: int) -> Child | None:
         return next((c for c in reversed(self.children) if c.name == f"agent {robot}"), None)
@@ -347,19 +385,21 @@ class Supervisor:
                 self.killed.add(child.process.pid)
             name = f"robot/{fault.robot}"
             seen = self._appearances.get(name, 0)
-            self._spawn(f"agent {fault.robot}", "agents", [
-                "--run", self.run, "--id", str(fault.robot), "--mode", self.mode])
+            self._spawn(
+                f"agent {fault.robot}", "agents", ["--run", self.run, "--id", str(fault.robot), "--mode", self.mode]
+            )
             self.event(f"restarted agent {fault.robot}")
             self._resend_schedule = True
             if self.mode == "lockstep":  # the world holds until the new agent is up
-                self._wait_until(lambda: self._appearances.get(name, 0) > seen, lambda: (
-                    f"restarted agent {fault.robot} showed no liveliness within "
-                    f"{START_TIMEOUT_S:.0f} s"), START_TIMEOUT_S)
+                self._wait_until(
+                    lambda: self._appearances.get(name, 0) > seen,
+                    lambda: f"restarted agent {fault.robot} showed no liveliness within {START_TIMEOUT_S:.0f} s",
+                    START_TIMEOUT_S,
+                )
 
     def _on_liveliness_change(self, name: str, alive: bool) -> None:
         if name.startswith("robot/") and self.started and self.tick < self.scenario.ticks:
-            self.event(f"{name.replace('/', ' ')} {'appeared' if alive else 'is gone'}",
-                       "info" if alive else "warning")
+            self.event(f"{name.replace('/', ' ')} {'appeared' if alive else 'is gone'}", "info" if alive else "warning")
 
     def wait(self, progress: Callable[[int, int], None] | None = None) -> None:
         world = next(c for c in self.children if c.name == "world")
@@ -400,8 +440,7 @@ class Supervisor:
             try:
                 recorder.process.wait(timeout=15)
             except subprocess.TimeoutExpired:
-                raise SupervisorError("the recorder did not finish its file within 30 s of the "
-                                      "run's end") from None
+                raise SupervisorError("the recorder did not finish its file within 30 s of the run's end") from None
         self._check_children()
 
     def stop(self) -> None:
@@ -421,12 +460,21 @@ class Supervisor:
 
 
 def run_distributed(
-    scenario: Scenario, params: Params, *, mode: str = "lockstep", out: Path | None = None,
-    connect: Sequence[str] = (), paper_literal: bool = False,
+    scenario: Scenario,
+    params: Params,
+    *,
+    mode: str = "lockstep",
+    out: Path | None = None,
+    connect: Sequence[str] = (),
+    paper_literal: bool = False,
     extra_args: dict[str, list[str]] | None = None,
-    progress: Callable[[int, int], None] | None = None, topology: str = "auto",
-    announce: Callable[[str], None] | None = None, netns_loss: float | None = None,
-    secure: bool = True, authority: Authority | None = None, deployment: Deployment | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    topology: str = "auto",
+    announce: Callable[[str], None] | None = None,
+    netns_loss: float | None = None,
+    secure: bool = True,
+    authority: Authority | None = None,
+    deployment: Deployment | None = None,
     testbed: NetworkNamespaces | None = None,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
@@ -442,9 +490,21 @@ def run_distributed(
     with ExitStack() as stack:
         if testbed is None and (netns_loss is not None or (deployment is not None and deployment.uses_netns())):
             testbed = stack.enter_context(NetworkNamespaces(loss=netns_loss or 0.0))
-        supervisor = Supervisor(scenario, params, mode, out, connect, paper_literal, extra_args,
-                                announce=announce, topology=topology, testbed=testbed,
-                                secure=secure, authority=authority, deployment=deployment)
+        supervisor = Supervisor(
+            scenario,
+            params,
+            mode,
+            out,
+            connect,
+            paper_literal,
+            extra_args,
+            announce=announce,
+            topology=topology,
+            testbed=testbed,
+            secure=secure,
+            authority=authority,
+            deployment=deployment,
+        )
         try:
             with sigterm_exits():
                 supervisor.start()

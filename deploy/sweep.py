@@ -60,34 +60,56 @@ class Outcome:
 def run_point(scenario_name: str, point: Point, out_dir: str) -> Outcome:
     """One run of the grid (in a worker process)."""
     scenario = load_scenario(scenario_name)
-    faults = (FaultRule(drop=point.drop, latency=point.latency),) if (
-        point.drop or point.latency) else ()
+    faults = (FaultRule(drop=point.drop, latency=point.latency),) if (point.drop or point.latency) else ()
     scenario = replace(scenario, seed=point.seed, faults=scenario.faults + faults)
     params = scenario_params(scenario, overrides={"compensate_latency": point.compensate})
-    out = Path(out_dir) / (f"{scenario.name}-lat{point.latency:g}-drop{point.drop:g}-"
-                           f"seed{point.seed}-{'comp' if point.compensate else 'raw'}.mcap")
+    out = Path(out_dir) / (
+        f"{scenario.name}-lat{point.latency:g}-drop{point.drop:g}-"
+        f"seed{point.seed}-{'comp' if point.compensate else 'raw'}.mcap"
+    )
     summary = run_scenario(scenario, params, out=out).summary
     phases = summary["phases"]
     settled = [p["settling_s"] for p in phases if p["settling_s"] is not None]
     steady = [p["steady_error_m"] for p in phases]
     links = summary["links"]
     return Outcome(
-        point.latency, point.drop, point.seed, point.compensate, bool(summary["converged"]),
-        sum(bool(p["converged"] and p["on_time"]) for p in phases), len(phases),
-        sum(settled) / len(settled) if settled else math.nan, sum(steady) / len(steady),
-        phases[-1]["final_error_m"], summary["collisions"], summary["min_separation_m"] or 0.0,
-        links["dropped"], links["delayed"], links["stale"], links["leader_losses"], str(out))
+        point.latency,
+        point.drop,
+        point.seed,
+        point.compensate,
+        bool(summary["converged"]),
+        sum(bool(p["converged"] and p["on_time"]) for p in phases),
+        len(phases),
+        sum(settled) / len(settled) if settled else math.nan,
+        sum(steady) / len(steady),
+        phases[-1]["final_error_m"],
+        summary["collisions"],
+        summary["min_separation_m"] or 0.0,
+        links["dropped"],
+        links["delayed"],
+        links["stale"],
+        links["leader_losses"],
+        str(out),
+    )
 
 
-def grid(latencies: Sequence[float], drops: Sequence[float], seeds: int,
-         compensation: Sequence[bool]) -> list[Point]:
-    return [Point(lat, drop, seed, comp) for comp, lat, drop, seed in itertools.product(
-        compensation, latencies, drops, range(1, seeds + 1))]
+def grid(latencies: Sequence[float], drops: Sequence[float], seeds: int, compensation: Sequence[bool]) -> list[Point]:
+    return [
+        Point(lat, drop, seed, comp)
+        for comp, lat, drop, seed in itertools.product(compensation, latencies, drops, range(1, seeds + 1))
+    ]
 
 
-def sweep(scenario_name: str, latencies: Sequence[float], drops: Sequence[float], seeds: int,
-          compensation: Sequence[bool], out_dir: Path, jobs: int | None = None,
-          quiet: bool = False) -> tuple[list[Outcome], Path, list[Path]]:
+def sweep(
+    scenario_name: str,
+    latencies: Sequence[float],
+    drops: Sequence[float],
+    seeds: int,
+    compensation: Sequence[bool],
+    out_dir: Path,
+    jobs: int | None = None,
+    quiet: bool = False,
+) -> tuple[list[Outcome], Path, list[Path]]:
     """Run the grid; write the CSV and the plots; return (outcomes, csv path, png paths)."""
     load_scenario(scenario_name)  # fail early on a bad name
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -102,8 +124,12 @@ def sweep(scenario_name: str, latencies: Sequence[float], drops: Sequence[float]
             if not quiet:
                 elapsed = time.perf_counter() - started
                 eta = elapsed / done * (len(points) - done)
-                print(f"\r  {done}/{len(points)} runs  ({elapsed:.0f} s, ~{eta:.0f} s left)",
-                      end="", file=sys.stderr, flush=True)
+                print(
+                    f"\r  {done}/{len(points)} runs  ({elapsed:.0f} s, ~{eta:.0f} s left)",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
     if not quiet:
         print(file=sys.stderr)
     outcomes.sort(key=lambda o: (o.compensate, o.latency, o.drop, o.seed))
@@ -122,14 +148,20 @@ def table(outcomes: Sequence[Outcome]) -> list[dict[str, Any]]:
     for (comp, lat, drop), group in itertools.groupby(sorted(outcomes, key=key), key=key):
         g = list(group)
         settled = [o.settling_s for o in g if not math.isnan(o.settling_s)]
-        rows.append({
-            "compensate": comp, "latency": lat, "drop": drop, "runs": len(g),
-            "converged": sum(o.converged for o in g) / len(g),
-            "settling_s": sum(settled) / len(settled) if settled else math.nan,
-            "steady_error_m": sum(o.steady_error_m for o in g) / len(g),
-            "collisions": sum(o.collisions for o in g) / len(g),
-            "dropped": sum(o.dropped for o in g) / len(g),
-            "leader_losses": sum(o.leader_losses for o in g) / len(g)})
+        rows.append(
+            {
+                "compensate": comp,
+                "latency": lat,
+                "drop": drop,
+                "runs": len(g),
+                "converged": sum(o.converged for o in g) / len(g),
+                "settling_s": sum(settled) / len(settled) if settled else math.nan,
+                "steady_error_m": sum(o.steady_error_m for o in g) / len(g),
+                "collisions": sum(o.collisions for o in g) / len(g),
+                "dropped": sum(o.dropped for o in g) / len(g),
+                "leader_losses": sum(o.leader_losses for o in g) / len(g),
+            }
+        )
     return rows
 
 
@@ -141,20 +173,28 @@ def plot(outcomes: Sequence[Outcome], out_dir: Path, title: str) -> list[Path]:
     rows = table(outcomes)
     figure = Figure(figsize=(12, 8.5), layout="constrained")
     axes = figure.subplots(2, 2)
-    panels = [("converged", "phases converged on time (fraction of runs)"),
-              ("steady_error_m", "steady-state error: mean E(t), last 10 s of each phase (m)"),
-              ("collisions", "collisions per run"), ("dropped", "messages dropped per run")]
+    panels = [
+        ("converged", "phases converged on time (fraction of runs)"),
+        ("steady_error_m", "steady-state error: mean E(t), last 10 s of each phase (m)"),
+        ("collisions", "collisions per run"),
+        ("dropped", "messages dropped per run"),
+    ]
     latencies = sorted({r["latency"] for r in rows})
     for ax, (field, label) in zip(axes.flat, panels, strict=True):
         for k, lat in enumerate(latencies):
             for comp in (False, True):
-                series = sorted((r["drop"], r[field]) for r in rows
-                                if r["latency"] == lat and r["compensate"] == comp)
+                series = sorted((r["drop"], r[field]) for r in rows if r["latency"] == lat and r["compensate"] == comp)
                 if not series:
                     continue
                 xs, ys = zip(*series, strict=True)
-                ax.plot(xs, ys, marker="o", color=f"C{k}", linestyle="--" if comp else "-",
-                        label=f"latency {lat:g} ticks" + (", compensated" if comp else ""))
+                ax.plot(
+                    xs,
+                    ys,
+                    marker="o",
+                    color=f"C{k}",
+                    linestyle="--" if comp else "-",
+                    label=f"latency {lat:g} ticks" + (", compensated" if comp else ""),
+                )
         ax.set_xlabel("drop probability on every robot-to-robot link")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -167,12 +207,19 @@ def plot(outcomes: Sequence[Outcome], out_dir: Path, title: str) -> list[Path]:
     ax = settle.subplots()
     for k, lat in enumerate(latencies):
         for comp in (False, True):
-            series = sorted((r["drop"], r["settling_s"]) for r in rows
-                            if r["latency"] == lat and r["compensate"] == comp)
+            series = sorted(
+                (r["drop"], r["settling_s"]) for r in rows if r["latency"] == lat and r["compensate"] == comp
+            )
             if series:
                 xs, ys = zip(*series, strict=True)
-                ax.plot(xs, ys, marker="o", color=f"C{k}", linestyle="--" if comp else "-",
-                        label=f"latency {lat:g}" + (" comp." if comp else ""))
+                ax.plot(
+                    xs,
+                    ys,
+                    marker="o",
+                    color=f"C{k}",
+                    linestyle="--" if comp else "-",
+                    label=f"latency {lat:g}" + (" comp." if comp else ""),
+                )
     ax.set_xlabel("drop probability")
     ax.set_ylabel("mean settling time of settled phases (s)")
     ax.grid(alpha=0.3)
@@ -184,11 +231,14 @@ def plot(outcomes: Sequence[Outcome], out_dir: Path, title: str) -> list[Path]:
 
 
 def render_table(outcomes: Sequence[Outcome]) -> str:
-    lines = [f"{'comp':>5} {'latency':>7} {'drop':>5} {'runs':>4} {'on time':>7} {'settle s':>8} "
-             f"{'steady m':>8} {'collis.':>7} {'dropped':>8} {'losses':>6}"]
+    lines = [
+        f"{'comp':>5} {'latency':>7} {'drop':>5} {'runs':>4} {'on time':>7} {'settle s':>8} "
+        f"{'steady m':>8} {'collis.':>7} {'dropped':>8} {'losses':>6}"
+    ]
     for r in table(outcomes):
         lines.append(
             f"{'yes' if r['compensate'] else 'no':>5} {r['latency']:7g} {r['drop']:5g} {r['runs']:4d} "
             f"{r['converged']:7.0%} {r['settling_s']:8.1f} {r['steady_error_m']:8.3f} "
-            f"{r['collisions']:7.1f} {r['dropped']:8.0f} {r['leader_losses']:6.1f}")
+            f"{r['collisions']:7.1f} {r['dropped']:8.0f} {r['leader_losses']:6.1f}"
+        )
     return "\n".join(lines)

@@ -85,8 +85,7 @@ class InProcessBus:
         if route is None:
             target = zenoh.KeyExpr(key)
             route = [
-                s for s in self._subscriptions
-                if s.key_expr == key or zenoh.KeyExpr(s.key_expr).intersects(target)
+                s for s in self._subscriptions if s.key_expr == key or zenoh.KeyExpr(s.key_expr).intersects(target)
             ]
             self._routes[key] = route
         return route

@@ -64,19 +64,28 @@ class FaultRule:
             raise ValueError(f"fault window from_s={self.from_s} must be before until_s={self.until_s}")
 
     def matches(self, sender: int | str, receiver: int | str) -> bool:
-        return (fnmatch.fnmatchcase(str(sender), self.sender)
-                and fnmatch.fnmatchcase(str(receiver), self.receiver))
+        return fnmatch.fnmatchcase(str(sender), self.sender) and fnmatch.fnmatchcase(str(receiver), self.receiver)
 
     def active(self, t_s: float) -> bool:
         return self.from_s <= t_s < self.until_s
 
     def describe(self) -> str:
-        parts = [f"{k}={v:g}" for k, v in (("drop", self.drop), ("latency", self.latency),
-                 ("jitter", self.jitter), ("burst_enter", self.burst_enter),
-                 ("duplicate", self.duplicate), ("reorder", self.reorder)) if v]
+        parts = [
+            f"{k}={v:g}"
+            for k, v in (
+                ("drop", self.drop),
+                ("latency", self.latency),
+                ("jitter", self.jitter),
+                ("burst_enter", self.burst_enter),
+                ("duplicate", self.duplicate),
+                ("reorder", self.reorder),
+            )
+            if v
+        ]
         until = "end" if self.until_s >= FOREVER else f"{self.until_s:g} s"
-        return (f"robot {self.sender} -> robot {self.receiver}, {self.from_s:g} s to {until}: "
-                + (", ".join(parts) or "no fault"))
+        return f"robot {self.sender} -> robot {self.receiver}, {self.from_s:g} s to {until}: " + (
+            ", ".join(parts) or "no fault"
+        )
 
 
 @dataclass(frozen=True)
@@ -161,7 +170,11 @@ class LinkSchedule:
 
 
 def schedule_for(
-    rules: tuple[FaultRule, ...], seed: int, sender: int, receiver: int, dt: float,
+    rules: tuple[FaultRule, ...],
+    seed: int,
+    sender: int,
+    receiver: int,
+    dt: float,
     integer_delays: bool = True,
 ) -> LinkSchedule:
     """The schedule of one link: only the rules that match it."""

@@ -37,15 +37,21 @@ def ray_offsets(zeta: ArrayLike, sector_width: float, rays_per_sensor: int) -> F
     ray lies at zeta_s.
     """
     z = np.asarray(zeta, dtype=np.float64).reshape(-1)
-    spread = (np.zeros(1) if rays_per_sensor == 1
-              else np.linspace(-0.5 * sector_width, 0.5 * sector_width, rays_per_sensor))
+    spread = (
+        np.zeros(1) if rays_per_sensor == 1 else np.linspace(-0.5 * sector_width, 0.5 * sector_width, rays_per_sensor)
+    )
     result: FloatArray = z[:, None] + spread[None, :]
     return result
 
 
 def ray_circle_hits(
-    ox: FloatArray, oy: FloatArray, dx: FloatArray, dy: FloatArray,
-    cx: FloatArray | float, cy: FloatArray | float, r2: FloatArray | float,
+    ox: FloatArray,
+    oy: FloatArray,
+    dx: FloatArray,
+    dy: FloatArray,
+    cx: FloatArray | float,
+    cy: FloatArray | float,
+    r2: FloatArray | float,
 ) -> FloatArray:
     """Element-wise distance along unit rays (o, d) to their first hit on circles (c, r^2).
 

@@ -20,9 +20,7 @@ class Keys:
 
     def __post_init__(self) -> None:
         if not self.run or any(c in self.run for c in "/*$?#"):
-            raise ValueError(
-                f"run name {self.run!r} must be non-empty and contain none of / * $ ? #"
-            )
+            raise ValueError(f"run name {self.run!r} must be non-empty and contain none of / * $ ? #")
 
     @property
     def prefix(self) -> str:
@@ -39,13 +37,15 @@ class Keys:
         and its ``world/truth`` carries both (see ``Truth``), so the recorder gets one
         message for those 2N a tick.
         """
-        return [f"{self.prefix}/{part}" for part in
-                ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag", "robot/*/event")]
+        return [
+            f"{self.prefix}/{part}"
+            for part in ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag", "robot/*/event")
+        ]
 
     def topic(self, key: str) -> str:
         """The recording's topic of a key: the key without the run's prefix, from ``/``."""
         head = self.prefix + "/"
-        return "/" + (key[len(head):] if key.startswith(head) else key)
+        return "/" + (key[len(head) :] if key.startswith(head) else key)
 
     def tick(self) -> str:
         return f"{self.prefix}/world/tick"

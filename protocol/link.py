@@ -83,8 +83,7 @@ def fresh(message: M | None, tick: int, timeout_ticks: int) -> M | None:
     return message if message is not None and tick - message.tick < timeout_ticks else None
 
 
-def silence(heard: int | None, fresh_tick: int | None, tick: int, timeout_ticks: int,
-            silent: bool) -> tuple[int, bool]:
+def silence(heard: int | None, fresh_tick: int | None, tick: int, timeout_ticks: int, silent: bool) -> tuple[int, bool]:
     """(tick last heard, silent) after looking at a leader at ``tick``.
 
     ``fresh_tick`` is the send tick of a fresh message delivered by now (None if

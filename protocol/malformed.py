@@ -29,9 +29,13 @@ class MalformedLog:
     /events record); ``clock`` is the wall clock in seconds (injectable for tests).
     """
 
-    def __init__(self, source: str, report: Callable[[str], None],
-                 period_s: float = SUMMARY_PERIOD_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        source: str,
+        report: Callable[[str], None],
+        period_s: float = SUMMARY_PERIOD_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.source, self.report, self.period_s, self.clock = source, report, period_s, clock
         self.counts: Counter[str] = Counter()
         """Malformed messages per key, since the start."""
@@ -63,8 +67,7 @@ class MalformedLog:
             parts = ", ".join(f"{key} x{n}" for key, n in keys[:MAX_KEYS_SHOWN])
             if len(keys) > MAX_KEYS_SHOWN:
                 parts += f", {len(keys) - MAX_KEYS_SHOWN} more keys"
-            text = (f"{more} malformed messages ({parts}; {self.total} in all); the last on "
-                    f"{self._last_error}")
+            text = f"{more} malformed messages ({parts}; {self.total} in all); the last on {self._last_error}"
         self._unreported.clear()
         self._last_report = self.clock()
         log.warning("%s: ignored %s", self.source, text)

@@ -32,9 +32,7 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, tag=True):
 
     def __post_init__(self) -> None:
         if self.schema != SCHEMA_VERSION:
-            raise ValueError(
-                f"schema version {self.schema} is not {SCHEMA_VERSION} (this build's)"
-            )
+            raise ValueError(f"schema version {self.schema} is not {SCHEMA_VERSION} (this build's)")
 
 
 # --- world -> robots ---------------------------------------------------------
@@ -297,10 +295,17 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     its lockstep warm-up) to its last; 0 when the run is too short."""
 
 
-AnyMessage = (
-    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control
-    | Event
-)
+AnyMessage = WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control | Event
 MESSAGE_TYPES: tuple[type[Message], ...] = (
-    WorldTick, Sense, State, Cmd, Diag, Truth, WorldMap, TeamCommand, RunConfig, Control, Event,
+    WorldTick,
+    Sense,
+    State,
+    Cmd,
+    Diag,
+    Truth,
+    WorldMap,
+    TeamCommand,
+    RunConfig,
+    Control,
+    Event,
 )

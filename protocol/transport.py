@@ -34,26 +34,59 @@ DEFAULT_LEASE_MS = 1000
 
 def add_transport_arguments(parser: argparse.ArgumentParser, default_mode: str = "client") -> None:
     group = parser.add_argument_group("zenoh transport")
-    group.add_argument("--zmode", "--zenoh-mode", dest="zmode", default=default_mode,
-                       choices=["client", "peer", "router"],
-                       help=f"zenoh session mode (default {default_mode})")
-    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to listen on, e.g. tcp/127.0.0.1:0 (repeatable)")
-    group.add_argument("--no-gossip", dest="gossip", action="store_false",
-                       help="peer mode: link only to the --connect endpoints (no gossip scouting)")
-    group.add_argument("--config", dest="zconfig", type=Path, metavar="FILE",
-                       help="a zenoh JSON5 configuration file (the options above override it)")
-    group.add_argument("--keys", dest="identity", type=Path, metavar="DIR",
-                       help="this process's identity directory (ca.pem, cert.pem, key.pem, "
-                            "access_control.json): mutual TLS and the run's access control; "
-                            "endpoints are then tls/...")
+    group.add_argument(
+        "--zmode",
+        "--zenoh-mode",
+        dest="zmode",
+        default=default_mode,
+        choices=["client", "peer", "router"],
+        help=f"zenoh session mode (default {default_mode})",
+    )
+    group.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:0 (repeatable)",
+    )
+    group.add_argument(
+        "--no-gossip",
+        dest="gossip",
+        action="store_false",
+        help="peer mode: link only to the --connect endpoints (no gossip scouting)",
+    )
+    group.add_argument(
+        "--config",
+        dest="zconfig",
+        type=Path,
+        metavar="FILE",
+        help="a zenoh JSON5 configuration file (the options above override it)",
+    )
+    group.add_argument(
+        "--keys",
+        dest="identity",
+        type=Path,
+        metavar="DIR",
+        help="this process's identity directory (ca.pem, cert.pem, key.pem, "
+        "access_control.json): mutual TLS and the run's access control; "
+        "endpoints are then tls/...",
+    )
 
 
 def zenoh_config(
-    mode: str = "client", connect: list[str] | None = None, listen: list[str] | None = None,
-    config_file: Path | None = None, lease_ms: int = DEFAULT_LEASE_MS, gossip: bool = True,
+    mode: str = "client",
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    config_file: Path | None = None,
+    lease_ms: int = DEFAULT_LEASE_MS,
+    gossip: bool = True,
     identity: Path | None = None,
 ) -> zenoh.Config:
     """A zenoh Config with scouting off, explicit endpoints, the low-latency transport for
@@ -76,8 +109,7 @@ def zenoh_config(
         config.insert_json5("connect/endpoints", json.dumps(connect))
         # keep trying for a while: on a lossy link the first handshake may be lost
         config.insert_json5("connect/timeout_ms", "15000")
-        config.insert_json5("connect/retry",
-                            "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}")
+        config.insert_json5("connect/retry", "{period_init_ms: 200, period_max_ms: 1000, period_increase_factor: 2}")
     if listen:
         config.insert_json5("listen/endpoints", json.dumps(listen))
     elif mode == "peer":  # peers must listen, or the others cannot link to them (and a
@@ -102,16 +134,21 @@ def mesh_peers(args: argparse.Namespace, robots: int) -> int:
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     """The process's Config; a missing or unreadable ``--keys`` directory exits with status 2."""
     try:
-        return zenoh_config(args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip,
-                            identity=args.identity)
+        return zenoh_config(
+            args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip, identity=args.identity
+        )
     except ValueError as error:
         print(f"formations: {error}", file=sys.stderr)
         raise SystemExit(2) from None
 
 
-IDENTITY_FILES = {"root_ca_certificate": "ca.pem", "listen_certificate": "cert.pem",
-                  "listen_private_key": "key.pem", "connect_certificate": "cert.pem",
-                  "connect_private_key": "key.pem"}
+IDENTITY_FILES = {
+    "root_ca_certificate": "ca.pem",
+    "listen_certificate": "cert.pem",
+    "listen_private_key": "key.pem",
+    "connect_certificate": "cert.pem",
+    "connect_private_key": "key.pem",
+}
 ACCESS_CONTROL = "access_control.json"
 
 
@@ -130,8 +167,9 @@ def secure(config: zenoh.Config, identity: Path) -> None:
     ("handle should be set"); an expired certificate is refused at the handshake anyway."""
     missing = [name for name in [*IDENTITY_FILES.values(), ACCESS_CONTROL] if not (identity / name).is_file()]
     if missing:
-        raise ValueError(f"--keys {identity}: missing {', '.join(sorted(set(missing)))} "
-                         "(make them with `formations keys issue`)")
+        raise ValueError(
+            f"--keys {identity}: missing {', '.join(sorted(set(missing)))} (make them with `formations keys issue`)"
+        )
     tls: dict[str, str | bool] = {field: str((identity / name).resolve()) for field, name in IDENTITY_FILES.items()}
     tls.update(enable_mtls=True, verify_name_on_connect=True)
     config.insert_json5("transport/link/tls", json.dumps(tls))

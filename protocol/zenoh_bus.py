@@ -114,14 +114,16 @@ class ZenohBus:
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(key, alive)`` for every token matching ``key_expr`` (history included)."""
+
         def deliver(sample: zenoh.Sample) -> None:
             with self.lock:
                 if self._closed:
                     return
                 on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        self._subscriptions.append(ZenohSubscription(
-            self.session.liveliness().declare_subscriber(key_expr, deliver, history=True)))
+        self._subscriptions.append(
+            ZenohSubscription(self.session.liveliness().declare_subscriber(key_expr, deliver, history=True))
+        )
 
     def await_gone(self, key_expr: str, timeout_s: float) -> bool:
         """Wait until no liveliness token matches ``key_expr``; False if one is still there
@@ -135,6 +137,7 @@ class ZenohBus:
 
     def serve(self, key: str, payload: Callable[[], bytes]) -> None:
         """Answer queries on ``key`` with ``payload()`` (e.g. run/config)."""
+
         def reply(query: zenoh.Query) -> None:
             query.reply(key, payload())
 

@@ -77,8 +77,7 @@ def reference_headings(phi: FloatArray, dt: float, tau_s: float = 3.0) -> FloatA
     for k in range(1, len(phi)):
         diff = wrap_angles(phi[k] - out[k - 1])
         # a tick with no truth (NaN) holds phibar; phibar starts at the first known heading
-        out[k] = np.where(np.isnan(out[k - 1]), phi[k],
-                          out[k - 1] + alpha * np.where(np.isnan(diff), 0.0, diff))
+        out[k] = np.where(np.isnan(out[k - 1]), phi[k], out[k - 1] + alpha * np.where(np.isnan(diff), 0.0, diff))
     return out
 
 
@@ -134,8 +133,13 @@ def follower_errors(
 
 
 def measure_phase(
-    spec: PhaseSpec, end_tick: int, poses: FloatArray, phibar: FloatArray, radii: FloatArray,
-    dt: float, applied: bool = True,
+    spec: PhaseSpec,
+    end_tick: int,
+    poses: FloatArray,
+    phibar: FloatArray,
+    radii: FloatArray,
+    dt: float,
+    applied: bool = True,
 ) -> PhaseResult:
     """Settling time and errors of one phase, ticks [start_tick, end_tick); ``applied``: whether
     the team applied the phase's command."""
@@ -159,37 +163,41 @@ def measure_phase(
     start_s = spec.start_tick * dt
     settling_s = None if settle is None else settle * dt
     converged = settle is not None and final_within and applied
-    steady = team_error[-max(1, int(round(10.0 / dt))):]
+    steady = team_error[-max(1, int(round(10.0 / dt))) :]
     return PhaseResult(
-        lost=spec.lost, counts=spec.counts,
-        formation=spec.formation, start_s=round(start_s, 9), converged=converged,
-        settling_s=settling_s, deadline_s=spec.converge_within_s,
-        on_time=converged and (spec.converge_within_s is None
-                               or settling_s <= spec.converge_within_s),  # type: ignore[operator]
+        lost=spec.lost,
+        counts=spec.counts,
+        formation=spec.formation,
+        start_s=round(start_s, 9),
+        converged=converged,
+        settling_s=settling_s,
+        deadline_s=spec.converge_within_s,
+        on_time=converged and (spec.converge_within_s is None or settling_s <= spec.converge_within_s),  # type: ignore[operator]
         final_error_m=_last_known(team_error),
         max_error_after_settle_m=None if settle is None else float(np.nanmax(team_error[settle:])),
         steady_error_m=float(steady[~np.isnan(steady)].mean()) if (~np.isnan(steady)).any() else math.nan,
-        final_within_tolerance=final_within, command_applied=applied,
+        final_within_tolerance=final_within,
+        command_applied=applied,
     )
 
 
-def reference_errors(
-    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float
-) -> FloatArray:
+def reference_errors(phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float) -> FloatArray:
     """E(t) = max_i e_i over the whole run (T,), each tick measured against its phase."""
     phibar = reference_headings(poses[:, :, 2], dt)
     out = np.zeros(len(poses))
     for k, spec in enumerate(phases):
         end = phases[k + 1].start_tick if k + 1 < len(phases) else len(poses)
-        errors, _ = follower_errors(poses[spec.start_tick:end], phibar[spec.start_tick:end],
-                                    spec.relations, radii)
+        errors, _ = follower_errors(poses[spec.start_tick : end], phibar[spec.start_tick : end], spec.relations, radii)
         if not np.all(np.isnan(errors)):
-            out[spec.start_tick:end] = _team_error(errors)
+            out[spec.start_tick : end] = _team_error(errors)
     return out
 
 
 def phases_with_losses(
-    phases: Sequence[PhaseSpec], alive: NDArray[np.bool_], dt: float, reattach: bool = True,
+    phases: Sequence[PhaseSpec],
+    alive: NDArray[np.bool_],
+    dt: float,
+    reattach: bool = True,
 ) -> list[PhaseSpec]:
     """The phases as the team lived them, given ``alive`` (T, N) from the truth.
 
@@ -207,8 +215,7 @@ def phases_with_losses(
         if spec.start_tick >= T:  # the trajectory ended before this phase
             break
         end = min(phases[k + 1].start_tick if k + 1 < len(phases) else T, T)
-        starts = [t for t in range(spec.start_tick + 1, end)
-                  if not np.array_equal(alive[t], alive[t - 1])]
+        starts = [t for t in range(spec.start_tick + 1, end) if not np.array_equal(alive[t], alive[t - 1])]
         bounds = [spec.start_tick, *starts, end]
         team = {r.robot: r for r in spec.relations}
         parts: list[PhaseSpec] = []
@@ -217,17 +224,28 @@ def phases_with_losses(
             if not gone and first == spec.start_tick:
                 parts.append(spec)
                 continue
-            relations = tuple(relation_after_losses(r, team, gone, reattach)
-                              for r in spec.relations if r.robot not in gone)
+            relations = tuple(
+                relation_after_losses(r, team, gone, reattach) for r in spec.relations if r.robot not in gone
+            )
             relations = tuple(r if r.kind is not None else Relation(robot=r.robot) for r in relations)
-            label = f"{spec.formation}, {', '.join(map(str, sorted(gone)))} lost" if gone else \
-                f"{spec.formation}, all back"
-            parts.append(replace(spec, start_tick=first, formation=label, relations=relations,
-                                 converge_within_s=spec.converge_within_s if first == spec.start_tick
-                                 else None, lost=tuple(sorted(gone))))
+            label = (
+                f"{spec.formation}, {', '.join(map(str, sorted(gone)))} lost" if gone else f"{spec.formation}, all back"
+            )
+            parts.append(
+                replace(
+                    spec,
+                    start_tick=first,
+                    formation=label,
+                    relations=relations,
+                    converge_within_s=spec.converge_within_s if first == spec.start_tick else None,
+                    lost=tuple(sorted(gone)),
+                )
+            )
         ends = [*(p.start_tick for p in parts[1:]), end]
-        judged = [(n == 0 and (len(parts) == 1 or _outlasts_deadline(p, ends[n], dt)))
-                  or (n == len(parts) - 1 and not p.lost) for n, p in enumerate(parts)]
+        judged = [
+            (n == 0 and (len(parts) == 1 or _outlasts_deadline(p, ends[n], dt))) or (n == len(parts) - 1 and not p.lost)
+            for n, p in enumerate(parts)
+        ]
         out += [replace(p, counts=spec.counts and judge) for p, judge in zip(parts, judged, strict=True)]
     if out:
         # the team must end the run in formation (unless that phase is not judged at all)
@@ -241,8 +259,12 @@ def _outlasts_deadline(part: PhaseSpec, end_tick: int, dt: float) -> bool:
 
 
 def measure_phases(
-    phases: Sequence[PhaseSpec], poses: FloatArray, radii: FloatArray, dt: float,
-    alive: NDArray[np.bool_] | None = None, reattach: bool = True,
+    phases: Sequence[PhaseSpec],
+    poses: FloatArray,
+    radii: FloatArray,
+    dt: float,
+    alive: NDArray[np.bool_] | None = None,
+    reattach: bool = True,
     applied: Sequence[int | None] | None = None,
 ) -> list[PhaseResult]:
     """Measures of every phase that starts before the trajectory ends (split at losses when
@@ -287,8 +309,10 @@ def shape_error(a: FloatArray, b: FloatArray) -> float:
     """RMS distance between two (N, 2) configurations after the best rigid alignment."""
     a0 = a - a.mean(axis=0)
     b0 = b - b.mean(axis=0)
-    angle = math.atan2(float(np.sum(a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0])),
-                       float(np.sum(a0[:, 0] * b0[:, 0] + a0[:, 1] * b0[:, 1])))
+    angle = math.atan2(
+        float(np.sum(a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0])),
+        float(np.sum(a0[:, 0] * b0[:, 0] + a0[:, 1] * b0[:, 1])),
+    )
     c, s = math.cos(angle), math.sin(angle)
     rotated = a0 @ np.array([[c, s], [-s, c]])
     return float(np.sqrt(np.mean(np.sum((rotated - b0) ** 2, axis=1))))

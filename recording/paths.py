@@ -18,8 +18,9 @@ def claim(path: Path, *, suffix_if_taken: bool) -> Path:
     instead; without it (a name the user gave) it is a RecordingError.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
-    candidates = [path] + ([path.with_name(f"{path.stem}-{k}{path.suffix}") for k in range(2, MAX_SUFFIX)]
-                           if suffix_if_taken else [])
+    candidates = [path] + (
+        [path.with_name(f"{path.stem}-{k}{path.suffix}") for k in range(2, MAX_SUFFIX)] if suffix_if_taken else []
+    )
     for candidate in candidates:
         try:
             os.close(os.open(candidate, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))

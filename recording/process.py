@@ -39,20 +39,34 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formations record", description=__doc__)
     p.add_argument("--run", required=True, help="the run's name")
     p.add_argument("--out", type=Path, required=True, metavar="RUN.mcap", help="the file to write")
-    p.add_argument("--claimed", action="store_true",
-                   help="--out exists, created empty for this run (by the supervisor); without it "
-                        "the recorder creates --out itself and refuses a file that exists")
+    p.add_argument(
+        "--claimed",
+        action="store_true",
+        help="--out exists, created empty for this run (by the supervisor); without it "
+        "the recorder creates --out itself and refuses a file that exists",
+    )
     p.add_argument("--start-ns", type=int, help="wall-clock anchor of sim time 0 (ns since 1970)")
-    p.add_argument("--live", type=int, metavar="PORT",
-                   help="also serve /scene, /scene/arena, /tf and /events live on ws://127.0.0.1:PORT "
-                        "(Foxglove) and PORT+1 (Lichtblick)")
-    p.add_argument("--nice", type=int, default=0, metavar="N",
-                   help="lower this process's CPU priority by N (os.nice): the recorder is off the "
-                        "critical path")
-    p.add_argument("--idle", action="store_true",
-                   help="run under the SCHED_IDLE policy: only on CPU time that no other process "
-                        "wants (the supervisor passes it in lockstep, where the recorder catches "
-                        "up between ticks)")
+    p.add_argument(
+        "--live",
+        type=int,
+        metavar="PORT",
+        help="also serve /scene, /scene/arena, /tf and /events live on ws://127.0.0.1:PORT "
+        "(Foxglove) and PORT+1 (Lichtblick)",
+    )
+    p.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="lower this process's CPU priority by N (os.nice): the recorder is off the critical path",
+    )
+    p.add_argument(
+        "--idle",
+        action="store_true",
+        help="run under the SCHED_IDLE policy: only on CPU time that no other process "
+        "wants (the supervisor passes it in lockstep, where the recorder catches "
+        "up between ticks)",
+    )
     add_transport_arguments(p)
     return p
 
@@ -70,8 +84,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     recorder: Recorder | None = None
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
-        recorder = Recorder(args.out, keys, config, start_ns=args.start_ns or time.time_ns(),
-                            live_port=args.live, claimed=args.claimed)
+        recorder = Recorder(
+            args.out, keys, config, start_ns=args.start_ns or time.time_ns(), live_port=args.live, claimed=args.claimed
+        )
 
         end: list[int] = []  # the world's last tick, once its end is heard
         drained = threading.Event()
@@ -96,8 +111,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         while not done.wait(0.5):
             pass
         if end and not drained.wait(DRAIN_S):
-            print(f"recorder: the world's last truth (tick {end[0]}) did not come within "
-                  f"{DRAIN_S:.0f} s of its end", file=sys.stderr)
+            print(
+                f"recorder: the world's last truth (tick {end[0]}) did not come within {DRAIN_S:.0f} s of its end",
+                file=sys.stderr,
+            )
         time.sleep(GRACE_S)
     except (TimeoutError, CodecError, OSError, RecordingError) as error:
         print(f"recorder: {error}", file=sys.stderr)

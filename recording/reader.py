@@ -128,9 +128,15 @@ def iter_messages(path: str | Path) -> Iterator[RecordedMessage | Metadata]:
                     elif isinstance(record, Message):
                         channel = channels[record.channel_id]
                         schema = schemas.get(channel.schema_id)
-                        yield RecordedMessage(channel.topic, schema.name if schema else "",
-                                              channel.message_encoding, schema, record.log_time,
-                                              record.publish_time, record.data)
+                        yield RecordedMessage(
+                            channel.topic,
+                            schema.name if schema else "",
+                            channel.message_encoding,
+                            schema,
+                            record.log_time,
+                            record.publish_time,
+                            record.data,
+                        )
             except (McapError, EOFError, struct.error, KeyError, ValueError):
                 return  # cut off mid-record: everything before it was yielded
             except Exception:  # noqa: BLE001 - a damaged chunk (zstd, lz4): keep what came before
@@ -147,8 +153,7 @@ def read_recording(path: str | Path) -> Recording:
     try:
         with open(path, "rb") as stream:
             if stream.read(8) != b"\x89MCAP0\r\n":
-                raise RecordingError(f"{path} is not an MCAP file: give a recording made by "
-                                     "`formations run`")
+                raise RecordingError(f"{path} is not an MCAP file: give a recording made by `formations run`")
     except OSError as error:
         raise RecordingError(f"cannot read {path}: {error.strerror or error}") from None
     result = Recording(path)
@@ -173,12 +178,15 @@ def read_recording(path: str | Path) -> Recording:
         except msgspec.DecodeError as error:
             raise RecordingError(
                 f"{path}: its {item.topic} messages are not this project's ({error}): "
-                "give a recording made by `formations run`") from None
+                "give a recording made by `formations run`"
+            ) from None
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"
     result.publish_span_ns = (first, last)
     if not result.truths:
-        raise RecordingError(f"{path} holds no /world/truth messages: give a recording made by "
-                             "`formations run` (a file cut off before its first tick has none)")
+        raise RecordingError(
+            f"{path} holds no /world/truth messages: give a recording made by "
+            "`formations run` (a file cut off before its first tick has none)"
+        )
     return result

@@ -96,9 +96,15 @@ class Recorder:
     """
 
     def __init__(
-        self, path: str | Path, keys: Keys, config: RunConfig, *,
-        faults: dict[str, str] | None = None, start_ns: int | None = None,
-        live_port: int | None = None, claimed: bool = False,
+        self,
+        path: str | Path,
+        keys: Keys,
+        config: RunConfig,
+        *,
+        faults: dict[str, str] | None = None,
+        start_ns: int | None = None,
+        live_port: int | None = None,
+        claimed: bool = False,
     ) -> None:
         self.path = Path(path)
         self.keys, self.config = keys, config
@@ -109,34 +115,36 @@ class Recorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.messages = 0
-        self.strays = MalformedLog("recorder", lambda text: self.event(
-            self._now, text, LogLevel.Warning, "recorder"))
+        self.strays = MalformedLog("recorder", lambda text: self.event(self._now, text, LogLevel.Warning, "recorder"))
         """Malformed messages, counted per topic and reported on /events at a bounded rate."""
         self.last_tick = -1  # of the latest truth written
         self.closed = False
         self._flush_every = max(1, round(1.0 / config.dt))
         self._radii = {r.id: r.radius for r in config.robots}
-        self._bundled = {r.id: (keys.topic(keys.sense(r.id)), keys.topic(keys.cmd(r.id)))
-                         for r in config.robots}  # the channels of the truth's senses and cmds
+        self._bundled = {
+            r.id: (keys.topic(keys.sense(r.id)), keys.topic(keys.cmd(r.id))) for r in config.robots
+        }  # the channels of the truth's senses and cmds
         self._relations = list(config.relations)
         self._target = config.target
         self._ir: dict[int, list[float]] = {}
         self._trails: dict[int, deque[tuple[float, float]]] = {
-            r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots}
+            r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots
+        }
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
         self.live = LiveView(live_port) if live_port is not None else None
         faults = faults or {f"link {k}": rule.describe() for k, rule in enumerate(config.faults)}
         self._write_metadata(config.scenario_text, config.metadata, faults)
         self._marks = sorted(
-            [(round(r.from_s / config.dt), f"fault on: {r.describe()}") for r in config.faults] +
-            [(round(r.until_s / config.dt), f"fault off: {r.describe()}") for r in config.faults
-             if r.until_s < 1e11])
+            [(round(r.from_s / config.dt), f"fault on: {r.describe()}") for r in config.faults]
+            + [(round(r.until_s / config.dt), f"fault off: {r.describe()}") for r in config.faults if r.until_s < 1e11]
+        )
         self._map: WorldMap = config.world
         self._write_architecture(0.0, config.formation, config.relations)
         self._write_arena(0.0)
-        self.event(0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, "
-                        f"{len(config.robots)} robots")
+        self.event(
+            0.0, f"run {config.run}: scenario {config.scenario}, seed {config.seed}, {len(config.robots)} robots"
+        )
 
     # --- channels ---------------------------------------------------------------
 
@@ -145,24 +153,22 @@ class Recorder:
             self._schemas[name] = self.writer.register_schema(name=name, encoding=encoding, data=data)
         return self._schemas[name]
 
-    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes,
-                 message_encoding: str) -> int:
+    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str) -> int:
         if topic not in self._channels:
             schema_id = self._schema(schema_name, schema_encoding, data)
             self._channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema_id)
+                topic=topic, message_encoding=message_encoding, schema_id=schema_id
+            )
         return self._channels[topic]
 
     def _json_channel(self, topic: str, kind: Any) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema",
-                                    json_schema(kind), "json")
+            channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema", json_schema(kind), "json")
         return channel
 
     def _write(self, channel: int, t_s: float, data: bytes) -> None:
-        self.writer.add_message(channel_id=channel, log_time=self.log_time(t_s), data=data,
-                                publish_time=time.time_ns())
+        self.writer.add_message(channel_id=channel, log_time=self.log_time(t_s), data=data, publish_time=time.time_ns())
         self.messages += 1
 
     def log_time(self, t_s: float) -> int:
@@ -175,39 +181,45 @@ class Recorder:
         channel = self._channels.get(topic)
         if channel is None:
             schema = type(message).get_schema()
-            channel = self._channel(topic, schema.name, schema.encoding, bytes(schema.data),
-                                    "protobuf")
+            channel = self._channel(topic, schema.name, schema.encoding, bytes(schema.data), "protobuf")
         self._write(channel, t_s, message.encode())
         if self.live is not None:
             self.live.log(topic, message, self.log_time(t_s))
 
     # --- what is written ----------------------------------------------------------
 
-    def _write_metadata(self, scenario_text: str, run_metadata: dict[str, str],
-                        faults: dict[str, str]) -> None:
+    def _write_metadata(self, scenario_text: str, run_metadata: dict[str, str], faults: dict[str, str]) -> None:
         cfg = self.config
         self.writer.add_metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
-        self.writer.add_metadata("run", {
-            "run": cfg.run, "seed": str(cfg.seed), "dt": repr(cfg.dt),
-            "start_ns": str(self.start_ns), "config": msgspec.json.encode(cfg).decode(),
-            **run_metadata})
+        self.writer.add_metadata(
+            "run",
+            {
+                "run": cfg.run,
+                "seed": str(cfg.seed),
+                "dt": repr(cfg.dt),
+                "start_ns": str(self.start_ns),
+                "config": msgspec.json.encode(cfg).decode(),
+                **run_metadata,
+            },
+        )
         self.writer.add_metadata("faults", faults)
         self.writer.add_metadata("versions", package_versions())
 
     def _write_architecture(self, t_s: float, formation: str, relations: Iterable[Any]) -> None:
-        record: ArchitectureRecord = architecture_record(
-            t_s, formation, list(relations), list(self.config.robots))
+        record: ArchitectureRecord = architecture_record(t_s, formation, list(relations), list(self.config.robots))
         self.write_json("/team/architecture", t_s, record)
 
     def _write_arena(self, t_s: float) -> None:
         """``/scene/arena``: walls, obstacles and the target."""
-        self.write_foxglove("/scene/arena", t_s, scene.scene_update(
-            scene.map_entities(self.log_time(t_s), self._map, self._target)))
+        self.write_foxglove(
+            "/scene/arena", t_s, scene.scene_update(scene.map_entities(self.log_time(t_s), self._map, self._target))
+        )
 
     def event(self, t_s: float, text: str, level: LogLevel = LogLevel.Info, name: str = "supervisor") -> None:
         """A line on ``/events`` (foxglove.Log)."""
-        self.write_foxglove("/events", t_s, Log(timestamp=scene.timestamp(self.log_time(t_s)),
-                                                level=level, message=text, name=name))
+        self.write_foxglove(
+            "/events", t_s, Log(timestamp=scene.timestamp(self.log_time(t_s)), level=level, message=text, name=name)
+        )
 
     # --- the bus callback ---------------------------------------------------------
 
@@ -283,14 +295,19 @@ class Recorder:
         record: TruthRecord = truth_record(truth)
         self.write_json("/world/truth", t, record)
         t_ns = self.log_time(t)
-        entities = scene.robot_entities(t_ns, truth, self._radii, self._ir, self._zeta,
-                                        self.config.sensors.range_m, self._relations)
+        entities = scene.robot_entities(
+            t_ns, truth, self._radii, self._ir, self._zeta, self.config.sensors.range_m, self._relations
+        )
         second = truth.tick % self._flush_every == 0
         if truth.tick % max(1, self._flush_every // 2) == 0:
             for r in truth.robots:
                 self._trails[r.id].append((r.x, r.y))
-        entities += scene.trail_entities(t_ns, {  # up to the robot's pose now
-            r.id: [*self._trails.get(r.id, ()), (r.x, r.y)] for r in truth.robots})
+        entities += scene.trail_entities(
+            t_ns,
+            {  # up to the robot's pose now
+                r.id: [*self._trails.get(r.id, ()), (r.x, r.y)] for r in truth.robots
+            },
+        )
         if second and truth.tick > 0:
             self._write_arena(t)
         self.write_foxglove("/scene", t, scene.scene_update(entities))
@@ -325,11 +342,14 @@ class LiveView:
 
         self.server = foxglove.start_server(name="attractor-formations", port=port)
         self.channels: dict[str, Any] = {
-            "/scene": SceneUpdateChannel("/scene"), "/scene/arena": SceneUpdateChannel("/scene/arena"),
+            "/scene": SceneUpdateChannel("/scene"),
+            "/scene/arena": SceneUpdateChannel("/scene/arena"),
             "/tf": FrameTransformsChannel("/tf"),
-            "/events": LogChannel("/events")}
-        self.websocket_v1 = WebsocketV1(port + 1, {
-            "/scene": SceneUpdate, "/scene/arena": SceneUpdate, "/tf": FrameTransforms, "/events": Log})
+            "/events": LogChannel("/events"),
+        }
+        self.websocket_v1 = WebsocketV1(
+            port + 1, {"/scene": SceneUpdate, "/scene/arena": SceneUpdate, "/tf": FrameTransforms, "/events": Log}
+        )
 
     def log(self, topic: str, message: Any, log_time_ns: int) -> None:
         channel = self.channels.get(topic)
@@ -359,15 +379,20 @@ class WebsocketV1:
         ready = threading.Event()
 
         async def serve() -> None:
-            self.server = FoxgloveServer("127.0.0.1", port, "attractor-formations",
-                                         logger=logging.getLogger("live"))
+            self.server = FoxgloveServer("127.0.0.1", port, "attractor-formations", logger=logging.getLogger("live"))
             self.server.start()
             await self.server.wait_opened()
             for topic, kind in kinds.items():
                 schema = kind.get_schema()
-                self.ids[topic] = await self.server.add_channel({
-                    "topic": topic, "encoding": "protobuf", "schemaName": schema.name,
-                    "schema": base64.b64encode(bytes(schema.data)).decode(), "schemaEncoding": "protobuf"})
+                self.ids[topic] = await self.server.add_channel(
+                    {
+                        "topic": topic,
+                        "encoding": "protobuf",
+                        "schemaName": schema.name,
+                        "schema": base64.b64encode(bytes(schema.data)).decode(),
+                        "schemaEncoding": "protobuf",
+                    }
+                )
             ready.set()
 
         self.thread = threading.Thread(target=self.loop.run_forever, name="live-websocket-v1", daemon=True)

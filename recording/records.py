@@ -89,29 +89,37 @@ def map_record(world: WorldMap) -> MapRecord:
     return MapRecord(
         bounds=Bounds(x_min=x0, y_min=y0, x_max=x1, y_max=y1),
         circles=[Circle(x=x, y=y, r=r) for x, y, r in world.circles],
-        polygons=[Polygon(points=[Point(x=x, y=y) for x, y in poly]) for poly in world.polygons])
+        polygons=[Polygon(points=[Point(x=x, y=y) for x, y in poly]) for poly in world.polygons],
+    )
 
 
 def world_map(record: MapRecord) -> WorldMap:
     """The protocol's WorldMap back from its record."""
     b = record.bounds
-    return WorldMap(bounds=(b.x_min, b.y_min, b.x_max, b.y_max),
-                    circles=[(c.x, c.y, c.r) for c in record.circles],
-                    polygons=[[(p.x, p.y) for p in poly.points] for poly in record.polygons])
+    return WorldMap(
+        bounds=(b.x_min, b.y_min, b.x_max, b.y_max),
+        circles=[(c.x, c.y, c.r) for c in record.circles],
+        polygons=[[(p.x, p.y) for p in poly.points] for poly in record.polygons],
+    )
 
 
 def truth_record(truth: Truth) -> TruthRecord:
     return TruthRecord(
-        tick=truth.tick, t=truth.t_s,
-        robots=truth.robots,
-        contacts=truth.contacts, malformed=truth.malformed)
+        tick=truth.tick, t=truth.t_s, robots=truth.robots, contacts=truth.contacts, malformed=truth.malformed
+    )
 
 
 def architecture_record(
     t_s: float, formation: str, relations: list[Relation], robots: list[RobotSpec]
 ) -> ArchitectureRecord:
     radii = {r.id: r.radius for r in robots}
-    return ArchitectureRecord(t=t_s, formation=formation, robots=[
-        ArchitectureRobot(id=r.robot, radius=radii[r.robot], leader=r.leader, relation=r.kind,
-                          d=r.d, theta=r.theta, side=r.side)
-        for r in sorted(relations, key=lambda r: r.robot)])
+    return ArchitectureRecord(
+        t=t_s,
+        formation=formation,
+        robots=[
+            ArchitectureRobot(
+                id=r.robot, radius=radii[r.robot], leader=r.leader, relation=r.kind, d=r.d, theta=r.theta, side=r.side
+            )
+            for r in sorted(relations, key=lambda r: r.robot)
+        ],
+    )

@@ -105,7 +105,7 @@ def _windows(poses: np.ndarray, ticks: Sequence[int], dt: float) -> list[tuple[f
     """A view per snapshot around the team and its recent trails, all of one size."""
     boxes = []
     for k in ticks:
-        recent = poses[max(0, k - round(RECENT_S / dt)):k + 1, :, :2].reshape(-1, 2)
+        recent = poses[max(0, k - round(RECENT_S / dt)) : k + 1, :, :2].reshape(-1, 2)
         recent = recent[~np.isnan(recent).any(axis=1)]  # a robot a record leaves out
         if not len(recent):
             recent = np.zeros((1, 2))
@@ -113,12 +113,13 @@ def _windows(poses: np.ndarray, ticks: Sequence[int], dt: float) -> list[tuple[f
     width = max(b[2] - b[0] for b in boxes) + 2 * MARGIN_M
     height = max(b[3] - b[1] for b in boxes) + 2 * MARGIN_M
     width, height = max(width, 0.8 * height), max(height, 0.5 * width)
-    return [((b[0] + b[2] - width) / 2, (b[1] + b[3] - height) / 2,
-             (b[0] + b[2] + width) / 2, (b[1] + b[3] + height) / 2) for b in boxes]
+    return [
+        ((b[0] + b[2] - width) / 2, (b[1] + b[3] - height) / 2, (b[0] + b[2] + width) / 2, (b[1] + b[3] + height) / 2)
+        for b in boxes
+    ]
 
 
-def _draw_world(ax: Axes, world: WorldMap, target: tuple[float, float],
-                view: tuple[float, float, float, float]) -> str:
+def _draw_world(ax: Axes, world: WorldMap, target: tuple[float, float], view: tuple[float, float, float, float]) -> str:
     """Walls, obstacles and the target; a note (and an arrow at the edge) if the target is off view."""
     x0, y0, x1, y1 = world.bounds
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=3, ec="0.25", zorder=1))
@@ -132,8 +133,13 @@ def _draw_world(ax: Axes, world: WorldMap, target: tuple[float, float],
     reach = min(abs((view[2] - cx) / dx) if dx else math.inf, abs((view[3] - cy) / dy) if dy else math.inf)
     if reach >= 1:
         return ""
-    ax.annotate("", (cx + 0.99 * reach * dx, cy + 0.99 * reach * dy), zorder=6,
-                xytext=(cx + 0.88 * reach * dx, cy + 0.88 * reach * dy), arrowprops={"arrowstyle": "-|>", "lw": 2})
+    ax.annotate(
+        "",
+        (cx + 0.99 * reach * dx, cy + 0.99 * reach * dy),
+        zorder=6,
+        xytext=(cx + 0.88 * reach * dx, cy + 0.88 * reach * dy),
+        arrowprops={"arrowstyle": "-|>", "lw": 2},
+    )
     return f", target off view at ({target[0]:g}, {target[1]:g})"
 
 
@@ -153,21 +159,31 @@ def snapshot_figure(recording: Recording, times: Sequence[float], streams: Strea
         note = _draw_world(ax, streams.world, streams.target_at(truth.t), view)
         alive = {r.id: r.alive for r in truth.robots}
         for i, robot in enumerate(robots):
-            ax.plot(poses[:k + 1, i, 0], poses[:k + 1, i, 1], color=colour(robot.id), lw=1.2, alpha=0.8)
+            ax.plot(poses[: k + 1, i, 0], poses[: k + 1, i, 1], color=colour(robot.id), lw=1.2, alpha=0.8)
             x, y, phi = poses[k, i]
-            ax.add_patch(Circle((x, y), robot.radius, ec="k", lw=1, zorder=3,
-                                fc=colour(robot.id) if alive.get(robot.id, True) else "white"))
+            ax.add_patch(
+                Circle(
+                    (x, y),
+                    robot.radius,
+                    ec="k",
+                    lw=1,
+                    zorder=3,
+                    fc=colour(robot.id) if alive.get(robot.id, True) else "white",
+                )
+            )
             tip = 1.7 * robot.radius
             ax.plot([x, x + tip * math.cos(phi)], [y, y + tip * math.sin(phi)], color="k", lw=1.8, zorder=4)
         ax.set(xlim=view[::2], ylim=view[1::2], aspect="equal", xlabel="x (m)", ylabel="y (m)")
         ax.set_title(letter, loc="left", fontweight="bold", fontsize=15)
         ax.set_title(f"t = {truth.t:.1f} s{note}")
         ax.grid(True, lw=0.4, alpha=0.5)
-    for ax in axes[len(times):]:
+    for ax in axes[len(times) :]:
         ax.remove()
-    handles: list[Artist] = [*(Line2D([], [], marker="o", color=colour(r.id), mec="k", ms=9, label=f"robot {r.id}")
-                               for r in robots), Patch(fc=FILL, ec=EDGE, label="obstacle"),
-                             Line2D([], [], marker="x", ls="", color="k", mew=3, ms=10, label="target")]
+    handles: list[Artist] = [
+        *(Line2D([], [], marker="o", color=colour(r.id), mec="k", ms=9, label=f"robot {r.id}") for r in robots),
+        Patch(fc=FILL, ec=EDGE, label="obstacle"),
+        Line2D([], [], marker="x", ls="", color="k", mew=3, ms=10, label="target"),
+    ]
     figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False)
     figure.suptitle(f"{config.scenario}: snapshots (discs to scale, heading ticks, trails)", fontsize=13)
     return figure
@@ -175,7 +191,7 @@ def snapshot_figure(recording: Recording, times: Sequence[float], streams: Strea
 
 def _nearest(diags: Sequence[Diag], t: float) -> Diag:
     k = bisect_right([d.t_s for d in diags], t)
-    return min(diags[max(0, k - 1):k + 1], key=lambda d: abs(d.t_s - t))
+    return min(diags[max(0, k - 1) : k + 1], key=lambda d: abs(d.t_s - t))
 
 
 def heading_figure(diags: dict[int, list[Diag]], times: Sequence[float], letters: str = "BCD") -> Figure:
@@ -186,20 +202,34 @@ def heading_figure(diags: dict[int, list[Diag]], times: Sequence[float], letters
     for col, (letter, t) in enumerate(zip(letters, times, strict=False)):
         for row, rid in enumerate(ids):
             ax, d = axes[row, col], _nearest(diags[rid], t)
-            curves = ((d.field_obstacles, "obstacles", "--", "tab:red"),
-                      (d.field_formation, "formation / target", "-.", "tab:green"), (d.field_total, "total", "-", "k"))
+            curves = (
+                (d.field_obstacles, "obstacles", "--", "tab:red"),
+                (d.field_formation, "formation / target", "-.", "tab:green"),
+                (d.field_total, "total", "-", "k"),
+            )
             for values, label, style, tint in curves:
                 if values:  # sampled at phi_k = -pi + 2 pi k / n; closed at +pi
                     phi = -math.pi + 2 * math.pi * np.arange(len(values) + 1) / len(values)
                     total = tint == "k"
-                    ax.plot(phi, [*values, values[0]], style, color=tint, label=label, lw=2.2 if total else 1.5,
-                            zorder=2 if total else 3)
+                    ax.plot(
+                        phi,
+                        [*values, values[0]],
+                        style,
+                        color=tint,
+                        label=label,
+                        lw=2.2 if total else 1.5,
+                        zorder=2 if total else 3,
+                    )
             ax.axhline(0, color="0.5", lw=0.8)
             ax.axvline(math.remainder(d.phi, 2 * math.pi), color=colour(rid), lw=2, label="current heading φ")
             ax.set_title(f"{letter}: robot {rid} ({d.regime}), t = {d.t_s:.1f} s", fontsize=10)
-            ax.set(xlim=(-math.pi, math.pi), xticks=np.linspace(-math.pi, math.pi, 5),
-                   xticklabels=["-π", "-π/2", "0", "π/2", "π"], xlabel="heading φ (rad)" if row == len(ids) - 1 else "",
-                   ylabel="dφ/dt (rad/s)" if col == 0 else "")
+            ax.set(
+                xlim=(-math.pi, math.pi),
+                xticks=np.linspace(-math.pi, math.pi, 5),
+                xticklabels=["-π", "-π/2", "0", "π/2", "π"],
+                xlabel="heading φ (rad)" if row == len(ids) - 1 else "",
+                ylabel="dφ/dt (rad/s)" if col == 0 else "",
+            )
             ax.grid(True, lw=0.4, alpha=0.5)
     figure.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=4, frameon=False)
     figure.suptitle("Heading direction dynamics at the moments B, C, D of the snapshots", fontsize=13)
@@ -222,16 +252,34 @@ def error_figure(recording: Recording, phases: Sequence[PhaseSpec]) -> Figure:
         end = phases[k + 1].start_tick * config.dt if k + 1 < len(phases) else float(t[-1])
         scales = [r.d + radii[r.robot] + radii[r.leader] for r in spec.relations if r.leader is not None]
         if scales:
-            ax.hlines(spec.tolerance * min(scales), start, end, colors="tab:red", linestyles="--",
-                      label="tolerance (0.1 · min D$_i$)")
+            ax.hlines(
+                spec.tolerance * min(scales),
+                start,
+                end,
+                colors="tab:red",
+                linestyles="--",
+                label="tolerance (0.1 · min D$_i$)",
+            )
         ax.axvline(start, color="0.4", lw=0.9, ls=":")
-        ax.annotate(spec.formation, (start, top), xytext=(4, -4), textcoords="offset points", va="top",
-                    fontsize=10, fontweight="bold")
+        ax.annotate(
+            spec.formation,
+            (start, top),
+            xytext=(4, -4),
+            textcoords="offset points",
+            va="top",
+            fontsize=10,
+            fontweight="bold",
+        )
         if result.settling_s is not None:
             settled = start + result.settling_s
             ax.plot([settled], [errors[tick_index(recording, settled)]], "v", color="tab:green", ms=9, label="settled")
-    ax.set(xlim=(0, float(t[-1])), ylim=(0, top), xlabel="time t (s)", ylabel="formation error E (m)",
-           title=f"{config.scenario}: formation error")
+    ax.set(
+        xlim=(0, float(t[-1])),
+        ylim=(0, top),
+        xlabel="time t (s)",
+        ylabel="formation error E (m)",
+        title=f"{config.scenario}: formation error",
+    )
     ax.grid(True, lw=0.4, alpha=0.5)
     unique = {label: handle for handle, label in zip(*ax.get_legend_handles_labels(), strict=True)}
     figure.legend(list(unique.values()), list(unique), loc="outside lower center", ncol=len(unique), frameon=False)

@@ -38,8 +38,16 @@ FRAME = "world"
 LEADER_FRAME = "team_leader"
 ARENA_FRAME = "arena"
 TARGET_RADIUS_M = 0.25
-PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
-           (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
+PALETTE = [
+    (0.12, 0.47, 0.71),
+    (1.0, 0.5, 0.05),
+    (0.17, 0.63, 0.17),
+    (0.84, 0.15, 0.16),
+    (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29),
+    (0.89, 0.47, 0.76),
+    (0.5, 0.5, 0.5),
+]
 
 
 def timestamp(t_ns: int) -> Timestamp:
@@ -60,37 +68,60 @@ def pose(x: float, y: float, z: float = 0.0, phi: float = 0.0) -> Pose:
 
 
 def _entity(t_ns: int, ident: str, **primitives: object) -> SceneEntity:
-    return SceneEntity(timestamp=timestamp(t_ns), frame_id=FRAME, id=ident,
-                       lifetime=Duration(sec=0, nsec=0), **primitives)  # type: ignore[arg-type]
+    lifetime = Duration(sec=0, nsec=0)
+    return SceneEntity(timestamp=timestamp(t_ns), frame_id=FRAME, id=ident, lifetime=lifetime, **primitives)  # type: ignore[arg-type]
 
 
 def disc(x: float, y: float, radius: float, height: float, color: Color, phi: float = 0.0) -> CylinderPrimitive:
     """An upright cylinder of true ``radius`` standing on z = 0 (both scales 1: a straight side)."""
-    return CylinderPrimitive(pose=pose(x, y, height / 2, phi), size=Vector3(x=2 * radius, y=2 * radius, z=height),
-                             bottom_scale=1.0, top_scale=1.0, color=color)
+    return CylinderPrimitive(
+        pose=pose(x, y, height / 2, phi),
+        size=Vector3(x=2 * radius, y=2 * radius, z=height),
+        bottom_scale=1.0,
+        top_scale=1.0,
+        color=color,
+    )
 
 
 def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> list[SceneEntity]:
     """Walls, obstacles and the target: the ``/scene/arena`` topic."""
     x0, y0, x1, y1 = world.bounds
     grey = Color(r=0.25, g=0.25, b=0.25, a=1.0)
-    walls = LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=3.0, scale_invariant=True,
-                          points=[Point3(x=x, y=y, z=0.0) for x, y in
-                                  ((x0, y0), (x1, y0), (x1, y1), (x0, y1))], color=grey)
+    walls = LinePrimitive(
+        type=LinePrimitiveLineType.LineLoop,
+        thickness=3.0,
+        scale_invariant=True,
+        points=[Point3(x=x, y=y, z=0.0) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))],
+        color=grey,
+    )
     circles = [disc(x, y, r, 0.2, grey) for x, y, r in world.circles]
-    polygons = [LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=2.0, scale_invariant=True,
-                              points=[Point3(x=x, y=y, z=0.0) for x, y in poly], color=grey)
-                for poly in world.polygons]
+    polygons = [
+        LinePrimitive(
+            type=LinePrimitiveLineType.LineLoop,
+            thickness=2.0,
+            scale_invariant=True,
+            points=[Point3(x=x, y=y, z=0.0) for x, y in poly],
+            color=grey,
+        )
+        for poly in world.polygons
+    ]
     # a flat gold disc on the ground (no robot has the colour): the bodies stand over it
     target_mark = disc(target[0], target[1], TARGET_RADIUS_M, 0.02, Color(r=1.0, g=0.8, b=0.0, a=1.0))
-    return [_entity(t_ns, "walls", lines=[walls, *polygons]),
-            _entity(t_ns, "obstacles", cylinders=circles),
-            _entity(t_ns, "target", cylinders=[target_mark])]
+    return [
+        _entity(t_ns, "walls", lines=[walls, *polygons]),
+        _entity(t_ns, "obstacles", cylinders=circles),
+        _entity(t_ns, "target", cylinders=[target_mark]),
+    ]
 
 
 def robot_entities(
-    t_ns: int, truth: Truth, radii: Mapping[int, float], ir: Mapping[int, Sequence[float]],
-    ray_angles: Sequence[float], ir_range: float, relations: Sequence[Relation],
+    t_ns: int,
+    truth: Truth,
+    radii: Mapping[int, float],
+    ir: Mapping[int, Sequence[float]],
+    ray_angles: Sequence[float],
+    ir_range: float,
+    relations: Sequence[Relation],
 ) -> list[SceneEntity]:
     """Each robot's body, heading arrow, number and sensed IR rays; the leader-to-follower links.
 
@@ -104,39 +135,83 @@ def robot_entities(
         radius = radii.get(r.id, 0.1)
         alpha = 1.0 if r.alive else 0.3
         body = disc(r.x, r.y, radius, 0.1, robot_color(r.id, alpha), r.phi)
-        arrow = ArrowPrimitive(pose=pose(r.x, r.y, 0.12, r.phi), shaft_length=radius * 1.4,
-                               shaft_diameter=radius * 0.25, head_length=radius * 0.6,
-                               head_diameter=radius * 0.6, color=Color(r=0.1, g=0.1, b=0.1, a=alpha))
-        label = TextPrimitive(pose=pose(r.x + 1.6 * radius, r.y + 1.6 * radius, 0.15), billboard=True,
-                              font_size=1.2 * radius, text=str(r.id),
-                              color=robot_color(r.id, 1.0))
+        arrow = ArrowPrimitive(
+            pose=pose(r.x, r.y, 0.12, r.phi),
+            shaft_length=radius * 1.4,
+            shaft_diameter=radius * 0.25,
+            head_length=radius * 0.6,
+            head_diameter=radius * 0.6,
+            color=Color(r=0.1, g=0.1, b=0.1, a=alpha),
+        )
+        label = TextPrimitive(
+            pose=pose(r.x + 1.6 * radius, r.y + 1.6 * radius, 0.15),
+            billboard=True,
+            font_size=1.2 * radius,
+            text=str(r.id),
+            color=robot_color(r.id, 1.0),
+        )
         rays = []
         for zeta, d in zip(ray_angles, ir.get(r.id, ()), strict=False):
             if d < ir_range:
                 a = r.phi + zeta
-                rays += [Point3(x=r.x + radius * math.cos(a), y=r.y + radius * math.sin(a), z=0.05),
-                         Point3(x=r.x + (radius + d) * math.cos(a),
-                                y=r.y + (radius + d) * math.sin(a), z=0.05)]
-        lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=0.01, points=rays,
-                               color=Color(r=1.0, g=0.6, b=0.0, a=0.9))] if rays else []
-        entities.append(_entity(t_ns, f"robot/{r.id}", cylinders=[body], arrows=[arrow],
-                                lines=lines, texts=[label]))
+                rays += [
+                    Point3(x=r.x + radius * math.cos(a), y=r.y + radius * math.sin(a), z=0.05),
+                    Point3(x=r.x + (radius + d) * math.cos(a), y=r.y + (radius + d) * math.sin(a), z=0.05),
+                ]
+        lines = (
+            [
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineList,
+                    thickness=0.01,
+                    points=rays,
+                    color=Color(r=1.0, g=0.6, b=0.0, a=0.9),
+                )
+            ]
+            if rays
+            else []
+        )
+        entities.append(_entity(t_ns, f"robot/{r.id}", cylinders=[body], arrows=[arrow], lines=lines, texts=[label]))
     links = []
     for rel in relations:
         if rel.leader is not None and rel.leader in where and rel.robot in where:
             lead, follower = where[rel.leader], where[rel.robot]
             links += [Point3(x=lead.x, y=lead.y, z=0.02), Point3(x=follower.x, y=follower.y, z=0.02)]
-    entities.append(_entity(t_ns, "links", lines=[LinePrimitive(
-        type=LinePrimitiveLineType.LineList, thickness=0.01, points=links,
-        color=Color(r=0.4, g=0.4, b=0.9, a=0.6))] if links else []))
+    entities.append(
+        _entity(
+            t_ns,
+            "links",
+            lines=[
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineList,
+                    thickness=0.01,
+                    points=links,
+                    color=Color(r=0.4, g=0.4, b=0.9, a=0.6),
+                )
+            ]
+            if links
+            else [],
+        )
+    )
     return entities
 
 
 def trail_entities(t_ns: int, trails: dict[int, list[tuple[float, float]]]) -> list[SceneEntity]:
-    return [_entity(t_ns, f"trail/{rid}", lines=[LinePrimitive(
-        type=LinePrimitiveLineType.LineStrip, thickness=0.015,
-        points=[Point3(x=x, y=y, z=0.0) for x, y in points], color=robot_color(rid, 0.5))])
-        for rid, points in trails.items() if len(points) >= 2]
+    return [
+        _entity(
+            t_ns,
+            f"trail/{rid}",
+            lines=[
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineStrip,
+                    thickness=0.015,
+                    points=[Point3(x=x, y=y, z=0.0) for x, y in points],
+                    color=robot_color(rid, 0.5),
+                )
+            ],
+        )
+        for rid, points in trails.items()
+        if len(points) >= 2
+    ]
 
 
 def scene_update(entities: list[SceneEntity]) -> SceneUpdate:
@@ -155,8 +230,13 @@ def transforms(t_ns: int, truth: Truth, relations: Sequence[Relation], world: Wo
     stamp = timestamp(t_ns)
 
     def frame(child: str, x: float, y: float, phi: float) -> FrameTransform:
-        return FrameTransform(timestamp=stamp, parent_frame_id=FRAME, child_frame_id=child,
-                              translation=Vector3(x=x, y=y, z=0.0), rotation=yaw(phi))
+        return FrameTransform(
+            timestamp=stamp,
+            parent_frame_id=FRAME,
+            child_frame_id=child,
+            translation=Vector3(x=x, y=y, z=0.0),
+            rotation=yaw(phi),
+        )
 
     frames = [frame(f"robot_{r.id}", r.x, r.y, r.phi) for r in truth.robots]
     leader = team_leader(truth, relations)

@@ -32,9 +32,18 @@ class SchemaError(ValueError):
 
 
 def _enum_type(values: list[Any], where: str) -> str:
-    kinds = {"boolean" if isinstance(v, bool) else "integer" if isinstance(v, int)
-             else "number" if isinstance(v, float) else "string" if isinstance(v, str) else "?"
-             for v in values}
+    kinds = {
+        "boolean"
+        if isinstance(v, bool)
+        else "integer"
+        if isinstance(v, int)
+        else "number"
+        if isinstance(v, float)
+        else "string"
+        if isinstance(v, str)
+        else "?"
+        for v in values
+    }
     if kinds == {"integer", "number"}:
         return "number"
     if len(kinds) != 1 or "?" in kinds:
@@ -75,8 +84,7 @@ class _Converter:
     def _object(self, out: dict[str, Any], where: str, depth: int) -> None:
         properties = out.get("properties", {})
         optional = {name for name, field in properties.items() if _nullable(field)}
-        out["properties"] = {name: self.node(field, f"{where}.{name}", depth + 1)
-                             for name, field in properties.items()}
+        out["properties"] = {name: self.node(field, f"{where}.{name}", depth + 1) for name, field in properties.items()}
         if "required" in out:
             out["required"] = [name for name in out["required"] if name not in optional]
         extra = out.get("additionalProperties")

@@ -27,8 +27,9 @@ class TruthLog:
 
     def poses(self) -> NDArray[np.float64]:
         """(T, N, 3) x, y, phi of every robot, robots in id order."""
-        return np.array([[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)]
-                         for t in self.truths], dtype=float)
+        return np.array(
+            [[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)] for t in self.truths], dtype=float
+        )
 
     def contacts(self) -> list[list[tuple[int, str, int]]]:
         return [[(c.a, c.other, c.index) for c in t.contacts] for t in self.truths]

@@ -38,8 +38,11 @@ class CaseRun:
 
 
 def run_case(
-    name: str, paper_literal: bool = False, seed: int | None = None,
-    duration_s: float | None = None, **overrides: float | bool,
+    name: str,
+    paper_literal: bool = False,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    **overrides: float | bool,
 ) -> CaseRun:
     """Run a scenario (a name in scenarios/ or a file in tests/cases) in-process."""
     path = CASES / f"{name}.toml"
@@ -52,13 +55,20 @@ def run_case(
     diags: list[Diag] = []
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
-        bus.subscribe(keys.diag(0).replace("/0/", "/*/"),
-                      lambda key, payload: diags.append(decode(payload, Diag)))
+        bus.subscribe(keys.diag(0).replace("/0/", "/*/"), lambda key, payload: diags.append(decode(payload, Diag)))
 
     output = run_inprocess(scenario, params, attach=attach)
-    summary = summarize(output.truth.poses(), output.truth.contacts(), phase_specs(scenario),
-                        [r.radius for r in scenario.robots], scenario.dt, scenario=scenario.name, mode="inprocess",
-                        seed=scenario.seed, wall_s=output.wall_s)
+    summary = summarize(
+        output.truth.poses(),
+        output.truth.contacts(),
+        phase_specs(scenario),
+        [r.radius for r in scenario.robots],
+        scenario.dt,
+        scenario=scenario.name,
+        mode="inprocess",
+        seed=scenario.seed,
+        wall_s=output.wall_s,
+    )
     return CaseRun(scenario, summary, output.truth.poses(), diags)
 
 

@@ -44,8 +44,12 @@ def imported_top_level(source: str, package: tuple[str, ...]) -> set[str]:
         elif isinstance(node, ast.Call):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
-            if (name in DYNAMIC_IMPORTERS and node.args and isinstance(node.args[0], ast.Constant)
-                    and isinstance(node.args[0].value, str)):
+            if (
+                name in DYNAMIC_IMPORTERS
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and isinstance(node.args[0].value, str)
+            ):
                 found.add(node.args[0].value.split(".")[0])
     return found
 
@@ -67,7 +71,7 @@ def _sources(package: str) -> dict[str, str]:
 
 # --- self-checks: the scanner finds imports, so the rules can fail -----------------
 
-SYNTHETIC = '''
+SYNTHETIC = """
 import os, numpy as np
 import world.arena
 from deploy.cli import main
@@ -82,7 +86,7 @@ def later():
     import agents.controller as c
     importlib.import_module("protocol.codec")
     return __import__("scipy")
-'''
+"""
 
 
 def test_scanner_finds_every_kind_of_import() -> None:
@@ -135,15 +139,20 @@ def private_imports(source: str) -> list[str]:
     """``module.name`` for each private name (``_x``) imported from a project module."""
     found = []
     for node in ast.walk(ast.parse(source)):
-        if (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
-                and node.module.split(".")[0] in PROJECT_PACKAGES):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.level == 0
+            and node.module
+            and node.module.split(".")[0] in PROJECT_PACKAGES
+        ):
             found += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
     return found
 
 
 def test_the_scanner_finds_private_imports() -> None:
     assert private_imports("from world.raycast import _circle_t, cast\nfrom os import _exit") == [
-        "world.raycast._circle_t"]
+        "world.raycast._circle_t"
+    ]
 
 
 @pytest.mark.parametrize("package", sorted(PROJECT_PACKAGES))

@@ -51,21 +51,26 @@ def arena_of(world_map: WorldMap) -> Arena:
 
 def contact_message(contact: PhysicsContact) -> Contact:
     """A physics contact as a wire Contact (walls have index 0)."""
-    return Contact(a=contact.a, other=contact.kind, index=max(contact.index, 0),
-                   x=float(contact.x), y=float(contact.y))
+    return Contact(a=contact.a, other=contact.kind, index=max(contact.index, 0), x=float(contact.x), y=float(contact.y))
 
 
 class WorldNode:
     """Bodies, sensors and the clock of one run."""
 
     def __init__(
-        self, bus: Bus, keys: Keys, config: RunConfig, realtime: bool = False, hold_ticks: int = 10,
+        self,
+        bus: Bus,
+        keys: Keys,
+        config: RunConfig,
+        realtime: bool = False,
+        hold_ticks: int = 10,
     ) -> None:
         self.bus, self.keys, self.config = bus, keys, config
         self.arena = arena_of(config.world)
         spec = config.sensors
-        self.layout = SensorLayout(np.asarray(spec.zeta, dtype=float), spec.sector_width,
-                                   spec.rays_per_sensor, spec.range_m, spec.noise_std_m)
+        self.layout = SensorLayout(
+            np.asarray(spec.zeta, dtype=float), spec.sector_width, spec.rays_per_sensor, spec.range_m, spec.noise_std_m
+        )
         self.ids = [r.id for r in config.robots]
         self.index = {rid: i for i, rid in enumerate(self.ids)}
         self.radii = np.array([r.radius for r in config.robots], dtype=float)
@@ -107,15 +112,19 @@ class WorldNode:
         if cmd.robot not in self.index:
             return
         self._received.append(cmd)
-        if cmd.tick == self.tick or (self.realtime and cmd.tick < self.tick and (
-                cmd.robot not in self._cmds or self._cmds[cmd.robot].tick < cmd.tick)):
+        if cmd.tick == self.tick or (
+            self.realtime
+            and cmd.tick < self.tick
+            and (cmd.robot not in self._cmds or self._cmds[cmd.robot].tick < cmd.tick)
+        ):
             self._cmds[cmd.robot] = cmd
             if self.after_cmd is not None:
                 self.after_cmd()
 
     def _report(self, text: str) -> None:
-        self.bus.publish(self.keys.world_event(), encode(Event(
-            t_s=self.t_s, text=text, level="warning", source="world")))
+        self.bus.publish(
+            self.keys.world_event(), encode(Event(t_s=self.t_s, text=text, level="warning", source="world"))
+        )
 
     def on_command(self, key: str, payload: bytes) -> None:
         try:
@@ -146,26 +155,38 @@ class WorldNode:
         for i, rid in enumerate(self.ids):
             if self.alive[i]:
                 x, y, phi = self.poses[i]
-                sense = Sense(tick=self.tick, t_s=t_s, robot=rid, x=float(x), y=float(y),
-                              phi=float(phi), ir_m=ir[i].tolist(), target=self.target)
+                sense = Sense(
+                    tick=self.tick,
+                    t_s=t_s,
+                    robot=rid,
+                    x=float(x),
+                    y=float(y),
+                    phi=float(phi),
+                    ir_m=ir[i].tolist(),
+                    target=self.target,
+                )
                 self.bus.publish(self.keys.sense(rid), encode(sense))
                 senses.append(sense)
         self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
         self._publish_truth()
         self._truth = Truth(
-            tick=self.tick, t_s=t_s,
-            robots=[RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]),
-                               v=float(v), alive=bool(a))
-                    for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)],
-            contacts=self.contacts, malformed=self.malformed.total, senses=senses)
+            tick=self.tick,
+            t_s=t_s,
+            robots=[
+                RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]), v=float(v), alive=bool(a))
+                for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)
+            ],
+            contacts=self.contacts,
+            malformed=self.malformed.total,
+            senses=senses,
+        )
 
     def _publish_truth(self) -> None:
         """The pending tick's truth, with the commands of that tick (or older) received so far."""
         truth = self._truth
         if truth is None:
             return
-        cmds = sorted((c for c in self._received if c.tick <= truth.tick),
-                      key=lambda c: (c.tick, c.robot))
+        cmds = sorted((c for c in self._received if c.tick <= truth.tick), key=lambda c: (c.tick, c.robot))
         self._received = [c for c in self._received if c.tick > truth.tick]
         self.bus.publish(self.keys.truth(), encode(msgspec.structs.replace(truth, cmds=cmds)))
         self._truth = None
@@ -176,8 +197,9 @@ class WorldNode:
 
     def ready(self) -> bool:
         """Every live robot has sent its cmd for this tick."""
-        return all(rid in self._cmds and self._cmds[rid].tick == self.tick
-                   for i, rid in enumerate(self.ids) if self.alive[i])
+        return all(
+            rid in self._cmds and self._cmds[rid].tick == self.tick for i, rid in enumerate(self.ids) if self.alive[i]
+        )
 
     def end_tick(self) -> None:
         """Integrate to the next tick with the commands received (silent robots stop)."""

@@ -38,20 +38,35 @@ HOLD_TIMEOUT_S = 30.0
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formations world", description=__doc__)
     p.add_argument("--run", required=True, help="the run's name (its keys live under formations/RUN/)")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                   help="clock: lockstep waits for every agent, realtime steps on the wall clock")
-    p.add_argument("--tick-timeout", type=float, default=5.0, metavar="S",
-                   help="lockstep: longest wait for the agents' commands of one tick (default 5 s)")
+    p.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="clock: lockstep waits for every agent, realtime steps on the wall clock",
+    )
+    p.add_argument(
+        "--tick-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="lockstep: longest wait for the agents' commands of one tick (default 5 s)",
+    )
     p.add_argument("--ticks", type=int, help="override the run's length in ticks")
-    p.add_argument("--speed", type=float, default=1.0, metavar="X",
-                   help="realtime: sim seconds per wall second (default 1: 1/dt ticks a second)")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="realtime: sim seconds per wall second (default 1: 1/dt ticks a second)",
+    )
     add_transport_arguments(p)
     return p
 
 
 class WorldProcess:
-    def __init__(self, bus: ZenohBus, keys: Keys, config: RunConfig, mode: str,
-                 tick_timeout: float, speed: float = 1.0) -> None:
+    def __init__(
+        self, bus: ZenohBus, keys: Keys, config: RunConfig, mode: str, tick_timeout: float, speed: float = 1.0
+    ) -> None:
         if not speed > 0:
             raise ValueError(f"--speed must be > 0, got {speed}")
         self.speed = speed
@@ -91,8 +106,7 @@ class WorldProcess:
         self.bus.publish(self.keys.control(), encode(Control(action="hold", tick=tick)))
         with self.go:
             if not self.go.wait_for(lambda: tick in self.released, timeout=HOLD_TIMEOUT_S):
-                log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick,
-                            HOLD_TIMEOUT_S)
+                log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick, HOLD_TIMEOUT_S)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -157,9 +171,19 @@ class WorldProcess:
         run_ticks(self.world, ticks, self)
         span = self._clock[1] - self._clock[0]  # NaN when the run never reached timed_from
         timed_from = self._timed_from
-        self.bus.publish(self.keys.control(), encode(Control(
-            action="end", tick=ticks, missed=self.world.missed, overruns=self.overruns,
-            timeouts=self.timeouts, clock_hz=(ticks - timed_from) / span if span > 0 else 0.0)))
+        self.bus.publish(
+            self.keys.control(),
+            encode(
+                Control(
+                    action="end",
+                    tick=ticks,
+                    missed=self.world.missed,
+                    overruns=self.overruns,
+                    timeouts=self.timeouts,
+                    clock_hz=(ticks - timed_from) / span if span > 0 else 0.0,
+                )
+            ),
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

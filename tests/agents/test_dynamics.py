@@ -23,8 +23,7 @@ from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
 from protocol.messages import Relation, SensorSpec
 
-SETTINGS = settings(max_examples=200, derandomize=True, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=200, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 PI = math.pi
 E = math.e
@@ -146,6 +145,7 @@ PSI_IJ = 0.4  # the leader's direction as seen by the follower
 def _line_f(d: float, side: int, corrected: bool = True) -> Callable[[float], float]:
     def f(phi: float) -> float:
         return dyn.line_rate(phi, PSI_IJ, d, D_D, side, K_I, DELTA, MU, corrected)
+
     return f
 
 
@@ -371,8 +371,10 @@ def test_forcelet_field_sums_forcelets() -> None:
     def one(x: float, sg: float, lm: float) -> float:  # x exp(-x^2/2 sg^2), by hand
         return lm * x * math.exp(-x * x / (2 * sg * sg))
 
-    expected = [one(0.0 - 0.2, 0.5, 1.0) + one(0.0 + 0.3, 0.4, 2.0),
-                one(0.5 - 0.2, 0.5, 1.0) + one(0.5 + 0.3, 0.4, 2.0)]
+    expected = [
+        one(0.0 - 0.2, 0.5, 1.0) + one(0.0 + 0.3, 0.4, 2.0),
+        one(0.5 - 0.2, 0.5, 1.0) + one(0.5 + 0.3, 0.4, 2.0),
+    ]
     assert dyn.forcelet_field(phi, psi_s, lam, sig) == pytest.approx(expected, rel=1e-12)
 
 
@@ -502,15 +504,17 @@ def test_velocity_rate() -> None:
 
 # --- controller.decide ------------------------------------------------------------
 
-SPEC = SensorSpec(zeta=[float(z) for z in np.linspace(-PI / 2, PI / 2, 11)], sector_width=PI / 10,
-                  rays_per_sensor=5, range_m=0.8)
+SPEC = SensorSpec(
+    zeta=[float(z) for z in np.linspace(-PI / 2, PI / 2, 11)], sector_width=PI / 10, rays_per_sensor=5, range_m=0.8
+)
 SENSORS = SensorModel(np.asarray(SPEC.zeta, dtype=float), SPEC.sector_width, SPEC.range_m, ray_offsets(SPEC))
 FRONT, LEFT1 = 5, 6  # zeta = 0 and zeta = +pi/10
 NOTHING = np.full(11, 0.8)  # a reading equal to the range: nothing sensed
 
 
-def _obs(ir: np.ndarray, target: tuple[float, float] | None = None, lead: LeaderState | None = None,
-         v: float = 0.0) -> Observation:
+def _obs(
+    ir: np.ndarray, target: tuple[float, float] | None = None, lead: LeaderState | None = None, v: float = 0.0
+) -> Observation:
     return Observation(x=0.0, y=0.0, phi=0.0, v=v, radius=R, ir_m=ir, target=target, leader=lead)
 
 

@@ -200,8 +200,14 @@ def test_hexagon_is_regular() -> None:
     p = place(list(rels.values()), (0.0, 0.0, 0.0), R)
     # by hand, with D = 0.7: 1 = D(-1/2, sqrt3/2), 2 = D(-1/2, -sqrt3/2), 3 = D(-3/2, sqrt3/2),
     # 4 = D(-3/2, -sqrt3/2), 5 = (-2D, 0)
-    expected = [(0.0, 0.0), (-0.35, 0.35 * SQRT3), (-0.35, -0.35 * SQRT3), (-1.05, 0.35 * SQRT3),
-                (-1.05, -0.35 * SQRT3), (-1.4, 0.0)]
+    expected = [
+        (0.0, 0.0),
+        (-0.35, 0.35 * SQRT3),
+        (-0.35, -0.35 * SQRT3),
+        (-1.05, 0.35 * SQRT3),
+        (-1.05, -0.35 * SQRT3),
+        (-1.4, 0.0),
+    ]
     for got, want in zip(p, expected, strict=True):
         assert got == pytest.approx(want, abs=1e-9)
     ring = [0, 1, 3, 5, 4, 2]  # around the perimeter

@@ -34,29 +34,40 @@ def _config(params: Params, faults: tuple[FaultRule, ...] = ()) -> RunConfig:
 class Script:
     """The world and the leaders around robot ``ME``, played by the test."""
 
-    def __init__(self, faults: tuple[FaultRule, ...] = (), lockstep: bool = True,
-                 **overrides: float | bool) -> None:
+    def __init__(self, faults: tuple[FaultRule, ...] = (), lockstep: bool = True, **overrides: float | bool) -> None:
         self.params = Params(dt=0.05).with_overrides({**QUIET, **overrides})
         self.config = _config(self.params, faults)
         self.bus = InProcessBus()
         self.keys = Keys("t")
         self.seen: list[tuple[str, object]] = []
-        self.bus.subscribe(self.keys.everything(),
-                           lambda key, payload: self.seen.append((key, _decode(payload))))
+        self.bus.subscribe(self.keys.everything(), lambda key, payload: self.seen.append((key, _decode(payload))))
         self.node = AgentNode(self.bus, self.keys, ME, self.config, self.params, lockstep=lockstep)
         self.zeta = len(self.config.sensors.zeta)
         self.range_m = self.config.sensors.range_m
 
     def sense(self, tick: int, x: float = -1.4) -> None:
-        self.bus.publish(self.keys.sense(ME), encode(Sense(
-            tick=tick, t_s=tick * 0.05, robot=ME, x=x, y=0.0, phi=0.0,
-            ir_m=[self.range_m] * self.zeta, target=(18.0, 0.0))))
+        self.bus.publish(
+            self.keys.sense(ME),
+            encode(
+                Sense(
+                    tick=tick,
+                    t_s=tick * 0.05,
+                    robot=ME,
+                    x=x,
+                    y=0.0,
+                    phi=0.0,
+                    ir_m=[self.range_m] * self.zeta,
+                    target=(18.0, 0.0),
+                )
+            ),
+        )
         self.bus.pump()
 
     def state(self, robot: int, tick: int, x: float | None = None, v: float = 0.3) -> None:
         x = -0.7 * robot if x is None else x
-        self.bus.publish(self.keys.state(robot), encode(State(
-            tick=tick, t_s=tick * 0.05, robot=robot, x=x, y=0.0, phi=0.0, v=v)))
+        self.bus.publish(
+            self.keys.state(robot), encode(State(tick=tick, t_s=tick * 0.05, robot=robot, x=x, y=0.0, phi=0.0, v=v))
+        )
         self.bus.pump()
 
     def tick(self, tick: int, *leaders: int) -> Cmd | None:
@@ -163,8 +174,10 @@ def test_a_silent_leader_heard_again_is_followed_again() -> None:
         s.state(1, tick)
         assert s.cmd(tick) is not None
     assert [s.diag(t).leader for t in (0, 4, 5, 9, 10, 11)] == [1, 1, 0, 0, 1, 1]
-    assert s.events() == [f"robot {ME}: leader 1 lost; now follows robot 0 (column)",
-                          f"robot {ME}: back to its leader 1"]
+    assert s.events() == [
+        f"robot {ME}: leader 1 lost; now follows robot 0 (column)",
+        f"robot {ME}: back to its leader 1",
+    ]
     assert s.node.counters()["leader_losses"] == 1
 
 
@@ -231,8 +244,7 @@ def test_a_leader_taken_on_by_the_policy_is_waited_for_once_its_link_brought_a_m
 
 def test_a_team_command_subscribes_on_receipt_switches_at_its_tick_and_closes_the_old_link() -> None:
     s = Script()
-    command = TeamCommand(seq=1, tick=3, t_s=0.15, relations=[
-        Relation(robot=ME, leader=0, kind="line", d=0.5, side=1)])
+    command = TeamCommand(seq=1, tick=3, t_s=0.15, relations=[Relation(robot=ME, leader=0, kind="line", d=0.5, side=1)])
     s.bus.publish(s.keys.team_command(), encode(command))
     s.bus.pump()
     assert s.subscribed_leaders() == {0, 1}, "the future leader is listened to at once"

@@ -17,8 +17,8 @@ from deploy.scenario import parse_scenario
 CI_ATLAS = make_atlas(FAMILIES, 3, atlas_seed=1, density=0.01, max_team=6)
 KNOWN_FAILURES = {
     "atlas-free-001": "star-a, 6 robots from a random start: robot 1 starts on robot 2's side "
-                      "and never crosses the column 0-3-4-5 (held in the obstacle regime beside "
-                      "robot 3); robot 2 is blocked behind it",
+    "and never crosses the column 0-3-4-5 (held in the obstacle regime beside "
+    "robot 3); robot 2 is blocked behind it",
 }
 
 
@@ -75,8 +75,23 @@ def test_ci_atlas_converges_on_time_without_contact(case: object, request: pytes
 
 
 def _outcome(family: str, variant: str, converged: bool, d: float, team: int) -> Outcome:
-    return Outcome(family, f"atlas-{family}-000", 1, variant, "line", team, d, 0, 30.0, converged,
-                   12.0 if converged else math.nan, 0.02, 0, 0.3, 1.0)
+    return Outcome(
+        family,
+        f"atlas-{family}-000",
+        1,
+        variant,
+        "line",
+        team,
+        d,
+        0,
+        30.0,
+        converged,
+        12.0 if converged else math.nan,
+        0.02,
+        0,
+        0.3,
+        1.0,
+    )
 
 
 def test_results_table_and_csv(tmp_path: Path) -> None:

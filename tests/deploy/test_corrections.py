@@ -37,8 +37,9 @@ def test_c1_leader_masking() -> None:
 
 
 def _sensors() -> SensorModel:
-    spec = SensorSpec(zeta=list(np.linspace(-math.pi / 2, math.pi / 2, 11)),
-                      sector_width=math.pi / 10, rays_per_sensor=5, range_m=0.8)
+    spec = SensorSpec(
+        zeta=list(np.linspace(-math.pi / 2, math.pi / 2, 11)), sector_width=math.pi / 10, rays_per_sensor=5, range_m=0.8
+    )
     return SensorModel(np.asarray(spec.zeta), spec.sector_width, spec.range_m, ray_offsets(spec))
 
 
@@ -49,8 +50,7 @@ def test_c2_obstacle_speed_is_a_cap() -> None:
     ir = np.full(11, 0.8)
     ir[5] = 0.6
     leader = LeaderState(x=0.7, y=0.0, phi=0.0, v=0.1, radius=0.1)
-    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.0, radius=0.1, ir_m=ir, target=None,
-                      leader=leader)
+    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.0, radius=0.1, ir_m=ir, target=None, leader=leader)
     relation = Relation(robot=1, leader=0, kind="column", d=0.5)
     literal = decide(obs, relation, sensors, Params().paper_literal(), 0.0, 0.0)
     corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
@@ -139,18 +139,19 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     sensors = _sensors()
     p = Params()
     leader = LeaderState(x=0.0, y=0.0, phi=0.0, v=0.2, radius=0.1)
-    team = [(Relation(robot=0), 0.1),
-            (Relation(robot=1, leader=0, kind="oblique", d=0.3, theta=math.pi / 4), 0.1),
-            (Relation(robot=2, leader=0, kind="oblique", d=0.3, theta=-math.pi / 4), 0.1),
-            (Relation(robot=3, leader=0, kind="column", d=0.507), 0.1)]
+    team = [
+        (Relation(robot=0), 0.1),
+        (Relation(robot=1, leader=0, kind="oblique", d=0.3, theta=math.pi / 4), 0.1),
+        (Relation(robot=2, leader=0, kind="oblique", d=0.3, theta=-math.pi / 4), 0.1),
+        (Relation(robot=3, leader=0, kind="column", d=0.507), 0.1),
+    ]
     relation = team[3][0]
     mate = (-0.5 * math.cos(math.pi / 4), 0.5 * math.sin(math.pi / 4))
     x, phi = -0.707 - 0.14, 0.0
     ir = predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, *mate, 0.1)
     ir = np.minimum(ir, sensors.range_m)
     obs = Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir, target=None, leader=leader)
-    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}),
-                     0.0, 0.0, team)
+    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}), 0.0, 0.0, team)
     corrected = decide(obs, relation, sensors, p, 0.0, 0.0, team)
     assert without.regime == "obstacle" and without.v_d < 0.21  # d_min / T_2c,obs: about v_j
     # formation speed v_j + 0.14 / T_2c (eq. 17 with C5): it closes on its place
@@ -160,10 +161,16 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     # robot 3 and its place) is kept: its return holds robot 3 in the obstacle regime
     on_path = [*team[:1], (Relation(robot=1, leader=0, kind="column", d=0.75), 0.1), *team[2:]]
     x = -1.3
-    ir_on = np.minimum(predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, -0.95, 0.0, 0.1),
-                       sensors.range_m)
-    blocked = decide(Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir_on, target=None,
-                                 leader=leader), relation, sensors, p, 0.0, 0.0, on_path)
+    ir_on = np.minimum(predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, -0.95, 0.0, 0.1), sensors.range_m)
+    blocked = decide(
+        Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir_on, target=None, leader=leader),
+        relation,
+        sensors,
+        p,
+        0.0,
+        0.0,
+        on_path,
+    )
     assert blocked.regime == "obstacle"
 
 

@@ -20,8 +20,7 @@ NOISE_M = 0.02
 
 
 def _noisy(name: str, duration_s: float, noise_m: float = NOISE_M, seed: int | None = None) -> Scenario:
-    overrides = [Override("sensors.noise_std_m", noise_m, "test"),
-                 Override("scenario.duration_s", duration_s, "test")]
+    overrides = [Override("sensors.noise_std_m", noise_m, "test"), Override("scenario.duration_s", duration_s, "test")]
     if seed is not None:
         overrides.append(Override("scenario.seed", seed, "test"))
     return load_scenario(name, overrides)

@@ -42,8 +42,11 @@ def _scenario(name: str, duration_s: float | None = None):  # type: ignore[no-un
 
 def _diags(path: Path) -> list[Diag]:
     decoder = msgspec.json.Decoder(Diag)
-    return [decoder.decode(m.data) for m in iter_messages(path)
-            if isinstance(m, RecordedMessage) and m.topic.endswith("/diag")]
+    return [
+        decoder.decode(m.data)
+        for m in iter_messages(path)
+        if isinstance(m, RecordedMessage) and m.topic.endswith("/diag")
+    ]
 
 
 def _wire(path: Path, kinds: tuple[str, ...]) -> dict[str, list[bytes]]:
@@ -80,8 +83,13 @@ def test_realtime_converges(name: str, tmp_path: Path) -> None:
     """Realtime at 4x the paper's clock (80 Hz): each phase within 0.1 D held 5 s, the
     deadline loosened by 20 % (agents act on the freshest data, one tick may be lost)."""
     scenario = _scenario(name)
-    result = run_distributed(scenario, scenario_params(scenario), mode="realtime",
-                             out=tmp_path / "rt.mcap", extra_args={"world": ["--speed", "4"]})
+    result = run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="realtime",
+        out=tmp_path / "rt.mcap",
+        extra_args={"world": ["--speed", "4"]},
+    )
     assert result.summary["collisions"] == 0
     for phase in [p for p in result.summary["phases"] if p["counts"]]:  # (fig6's corridors: not judged)
         assert phase["converged"], phase
@@ -95,13 +103,15 @@ def test_a_16_robot_team_is_recorded_whole_over_either_topology(topology: str, t
     the mesh is configured (each pair linked once, before any process goes live)."""
     scenario = _scenario("column-16")
     out = tmp_path / f"{topology}.mcap"
-    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
-                             topology=topology)
+    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out, topology=topology)
     recording = read_recording(out)
     assert [t.tick for t in recording.truths] == list(range(scenario.ticks + 1))
     assert {d.robot for d in _diags(out) if d.tick == scenario.ticks} == {r.id for r in scenario.robots}
-    end = [msgspec.json.decode(m.data) for m in iter_messages(out)
-           if isinstance(m, RecordedMessage) and m.topic == "/run/control"]
+    end = [
+        msgspec.json.decode(m.data)
+        for m in iter_messages(out)
+        if isinstance(m, RecordedMessage) and m.topic == "/run/control"
+    ]
     assert [c["timeouts"] for c in end if c["action"] == "end"] == [0]
     reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     assert read_recording(tmp_path / "inprocess.mcap").truths == recording.truths
@@ -142,8 +152,14 @@ def test_malformed_payloads_are_counted_and_ignored(tmp_path: Path) -> None:
     thread = threading.Thread(target=inject, daemon=True)
     thread.start()
     try:
-        result = run_distributed(scenario, scenario_params(scenario), mode="lockstep",
-                                 out=tmp_path / "bad.mcap", connect=[endpoint], secure=False)
+        result = run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode="lockstep",
+            out=tmp_path / "bad.mcap",
+            connect=[endpoint],
+            secure=False,
+        )
     finally:
         stop.set()
         thread.join(5)
@@ -186,8 +202,13 @@ def _formations(*args: str) -> list[str]:
 
 def test_a_child_with_a_bad_argument_fails_the_run(tmp_path: Path) -> None:
     result = subprocess.run(
-        _formations("run", "fig9-diamond-column", "--duration", "5", "--out", str(tmp_path / "x.mcap"),
-                    "--agent-arg=--bogus"), capture_output=True, text=True, timeout=120)
+        _formations(
+            "run", "fig9-diamond-column", "--duration", "5", "--out", str(tmp_path / "x.mcap"), "--agent-arg=--bogus"
+        ),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode != 0
     assert "agent" in result.stderr and "unrecognized arguments: --bogus" in result.stderr
     pids = _pids(result.stderr)
@@ -198,7 +219,10 @@ def test_a_child_with_a_bad_argument_fails_the_run(tmp_path: Path) -> None:
 def test_no_process_outlives_a_killed_supervisor(tmp_path: Path) -> None:
     supervisor = subprocess.Popen(
         _formations("run", "fig9-diamond-column", "--out", str(tmp_path / "k.mcap")),
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     seen = ""
     try:
         deadline = time.monotonic() + 60

@@ -29,9 +29,14 @@ def _case(name: str) -> Scenario:
 
 def _diags(path: Path, robot: int) -> list[Diag]:
     decoder = msgspec.json.Decoder(Diag)
-    return sorted((decoder.decode(m.data) for m in iter_messages(path)
-                   if isinstance(m, RecordedMessage) and m.topic == f"/robot/{robot}/diag"),
-                  key=lambda d: d.tick)
+    return sorted(
+        (
+            decoder.decode(m.data)
+            for m in iter_messages(path)
+            if isinstance(m, RecordedMessage) and m.topic == f"/robot/{robot}/diag"
+        ),
+        key=lambda d: d.tick,
+    )
 
 
 def _events(path: Path) -> list[tuple[float, int, str]]:
@@ -55,8 +60,19 @@ def _events(path: Path) -> list[tuple[float, int, str]]:
     return [((e[3] - start) / 1e9, e[1], e[2]) for e in out]
 
 
-ALL_FAULTS = (FaultRule(drop=0.2, latency=2, jitter=1, burst_enter=0.03, burst_exit=0.3,
-                        duplicate=0.1, reorder=0.1, from_s=5.0, until_s=45.0),)
+ALL_FAULTS = (
+    FaultRule(
+        drop=0.2,
+        latency=2,
+        jitter=1,
+        burst_enter=0.03,
+        burst_exit=0.3,
+        duplicate=0.1,
+        reorder=0.1,
+        from_s=5.0,
+        until_s=45.0,
+    ),
+)
 
 
 @pytest.mark.multiprocess
@@ -183,8 +199,13 @@ def test_realtime_faults_are_in_milliseconds(tmp_path: Path) -> None:
     leader state a follower uses about 16 ticks old; drops are counted too."""
     lag = (FaultRule(latency=200.0, drop=0.2),)
     scenario = replace(_case("c1-column-pair"), duration_s=30, faults=lag)
-    run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "rt.mcap",
-                    extra_args={"world": ["--speed", "4"]})
+    run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="realtime",
+        out=tmp_path / "rt.mcap",
+        extra_args={"world": ["--speed", "4"]},
+    )
     diags = [d for d in _diags(tmp_path / "rt.mcap", 1) if d.t_s > 5]
     ages = sorted(d.leader_age for d in diags)
     assert 10 <= ages[len(ages) // 2] <= 30, ages[len(ages) // 2]
@@ -195,8 +216,11 @@ def test_the_policy_is_logged_and_undone_when_the_leader_is_heard_again(tmp_path
     cut = (FaultRule(sender="0", receiver="1", drop=1.0, from_s=10.0, until_s=20.0),)
     scenario = replace(_case("c1-column-pair"), faults=cut)
     result = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "cut.mcap")
-    events = [json.loads(m.data) for m in iter_messages(tmp_path / "cut.mcap")
-              if isinstance(m, RecordedMessage) and m.topic == "/robot/1/event"]
+    events = [
+        json.loads(m.data)
+        for m in iter_messages(tmp_path / "cut.mcap")
+        if isinstance(m, RecordedMessage) and m.topic == "/robot/1/event"
+    ]
     assert [(round(e["t_s"], 2), e["source"]) for e in events] == [(10.95, "robot 1"), (20.0, "robot 1")]
     assert "leads the team" in events[0]["text"] and "back to its leader 0" in events[1]["text"]
     texts = [text for _, _, text in _events(tmp_path / "cut.mcap")]

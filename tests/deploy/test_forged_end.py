@@ -31,8 +31,9 @@ def test_a_forged_end_makes_the_run_incomplete(tmp_path: Path, capsys: pytest.Ca
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
     keys = Keys(f"{scenario.name}-{scenario.seed}-{os.getpid()}".replace(".", "_"))  # the supervisor's run
     reached = threading.Event()
-    router.subscribe(keys.tick(), lambda key, payload: reached.set() if decode(
-        payload, WorldTick).tick >= FORGE_AT else None)
+    router.subscribe(
+        keys.tick(), lambda key, payload: reached.set() if decode(payload, WorldTick).tick >= FORGE_AT else None
+    )
     stop = threading.Event()
 
     def forge() -> None:
@@ -45,8 +46,15 @@ def test_a_forged_end_makes_the_run_incomplete(tmp_path: Path, capsys: pytest.Ca
     try:
         # insecure, so that the forger gets in: the summary's honesty is under test here (a secure
         # run admits no forger at all: tests/security/test_attacks.py)
-        result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=out,
-                                 connect=[endpoint], topology="router", secure=False)
+        result = run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode="lockstep",
+            out=out,
+            connect=[endpoint],
+            topology="router",
+            secure=False,
+        )
     finally:
         stop.set()
         reached.set()

@@ -20,8 +20,10 @@ from deploy.supervisor import run_distributed
 
 pytestmark = [
     pytest.mark.multiprocess,
-    pytest.mark.skipif(os.geteuid() != 0 or shutil.which("nft") is None or shutil.which("ip") is None,
-                       reason="needs root, iproute2 and nftables"),
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("nft") is None or shutil.which("ip") is None,
+        reason="needs root, iproute2 and nftables",
+    ),
 ]
 
 
@@ -35,9 +37,14 @@ def test_ten_percent_packet_loss_between_namespaces_still_converges(tmp_path: Pa
     scenario = load_scenario("fig9-diamond-column")
     # realtime at 2x: lost packets are retransmitted by TCP and arrive late, so the
     # agents really act on older data (in lockstep the loss would only slow the clock)
-    result = run_distributed(scenario, scenario_params(scenario), mode="realtime",
-                             out=tmp_path / "lossy.mcap", extra_args={"world": ["--speed", "2"]},
-                             netns_loss=0.1)
+    result = run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="realtime",
+        out=tmp_path / "lossy.mcap",
+        extra_args={"world": ["--speed", "2"]},
+        netns_loss=0.1,
+    )
     assert result.summary["collisions"] == 0
     for phase in result.summary["phases"]:
         assert phase["converged"] and phase["on_time"], phase
@@ -46,9 +53,11 @@ def test_ten_percent_packet_loss_between_namespaces_still_converges(tmp_path: Pa
 
 def test_the_loss_is_real(tmp_path: Path) -> None:
     """A TCP echo across the bridge sees retransmissions with 30 % loss, none without."""
-    script = ("import socket,time,sys;s=socket.create_connection((sys.argv[1],int(sys.argv[2])),timeout=20);"
-              "t=time.time()\nfor i in range(200):\n s.sendall(b'x'*64);s.recv(64)\n"
-              "print(time.time()-t)")
+    script = (
+        "import socket,time,sys;s=socket.create_connection((sys.argv[1],int(sys.argv[2])),timeout=20);"
+        "t=time.time()\nfor i in range(200):\n s.sendall(b'x'*64);s.recv(64)\n"
+        "print(time.time()-t)"
+    )
     times = {}
     for loss in (0.0, 0.3):
         with NetworkNamespaces(loss=loss) as bed:
@@ -57,8 +66,11 @@ def test_the_loss_is_real(tmp_path: Path) -> None:
             server.bind((bed.router_address, 0))
             server.listen(1)
             port = server.getsockname()[1]
-            client = subprocess.Popen(["ip", "netns", "exec", ns, "python3", "-c", script,
-                                       bed.router_address, str(port)], stdout=subprocess.PIPE, text=True)
+            client = subprocess.Popen(
+                ["ip", "netns", "exec", ns, "python3", "-c", script, bed.router_address, str(port)],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             try:
                 conn, _ = server.accept()
                 conn.settimeout(30)

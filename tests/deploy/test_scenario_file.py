@@ -72,8 +72,10 @@ def test_wrong_type_and_missing_field(tmp_path: Path) -> None:
 
 
 def test_negative_virtual_gap_is_rejected(tmp_path: Path) -> None:
-    text = GOOD.replace('formation = "column"', 'relations = [{robot = 0}, '
-                        '{robot = 1, leader = 0, kind = "oblique", d = 0.5, theta_deg = 80}]')
+    text = GOOD.replace(
+        'formation = "column"',
+        'relations = [{robot = 0}, {robot = 1, leader = 0, kind = "oblique", d = 0.5, theta_deg = 80}]',
+    )
     message = _error(text, tmp_path)
     assert "phase[0]" in message and "negative virtual gap" in message and "theta" in message
 
@@ -84,11 +86,24 @@ def test_unknown_scenario_name_suggests() -> None:
 
 
 def test_cli_json_has_the_documented_fields(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "fig9-diamond-column", "--mode", "inprocess", "--no-record", "--json", "--quiet",
-                 "--duration", "25"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "fig9-diamond-column",
+                "--mode",
+                "inprocess",
+                "--no-record",
+                "--json",
+                "--quiet",
+                "--duration",
+                "25",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
-    for key in ("scenario", "mode", "seed", "ticks", "wall_s", "collisions", "min_separation_m",
-                "phases"):
+    for key in ("scenario", "mode", "seed", "ticks", "wall_s", "collisions", "min_separation_m", "phases"):
         assert key in summary
     assert summary["ticks"] == 500 and summary["mode"] == "inprocess"
     assert [p["formation"] for p in summary["phases"]] == ["line", "diamond"]
@@ -106,14 +121,16 @@ def test_no_record_outside_inprocess_is_refused(capsys: pytest.CaptureFixture[st
 def test_cli_bad_file_exits_2_with_the_message(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace("count = 2", "count = 3"))
-    result = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(path)],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "run", str(path)], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 2
     assert "team.start" in result.stderr and "3 robots" in result.stderr
 
 
-@pytest.mark.parametrize("command", ["run", "report", "render", "sweep", "scenarios", "params", "layout",
-                                     "world", "agent", "record"])
+@pytest.mark.parametrize(
+    "command", ["run", "report", "render", "sweep", "scenarios", "params", "layout", "world", "agent", "record"]
+)
 def test_every_command_has_help(command: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_info:
         main([command, "--help"])

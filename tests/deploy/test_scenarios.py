@@ -8,8 +8,15 @@ import pytest
 from deploy.scenario import paper_scenarios
 from tests.conftest import run_case
 
-PAPER = ["fig6-line", "fig8-square-column", "fig9-diamond-column", "fig10-column-clutter",
-         "fig11-star-a", "fig11-star-b", "fig12-hexagon"]
+PAPER = [
+    "fig6-line",
+    "fig8-square-column",
+    "fig9-diamond-column",
+    "fig10-column-clutter",
+    "fig11-star-a",
+    "fig11-star-b",
+    "fig12-hexagon",
+]
 
 
 def test_every_paper_figure_has_a_scenario() -> None:
@@ -30,7 +37,8 @@ def test_paper_scenario_converges_on_time_without_contact(name: str) -> None:
         assert phase["converged"], f"{name} phase {k} ({phase['formation']}) never converged: {phase}"
         assert phase["on_time"], (
             f"{name} phase {k} ({phase['formation']}) settled after {phase['settling_s']} s, "
-            f"deadline {phase['deadline_s']} s")
+            f"deadline {phase['deadline_s']} s"
+        )
 
 
 def test_same_seed_same_trajectory_other_seed_differs() -> None:

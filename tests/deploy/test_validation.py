@@ -101,8 +101,9 @@ def test_the_base_case_is_good() -> None:
 
 
 @pytest.mark.parametrize(("old", "new", "field"), FILE_CASES, ids=[c[1] for c in FILE_CASES])
-def test_a_bad_value_in_the_file_is_refused(old: str, new: str, field: str, tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_bad_value_in_the_file_is_refused(
+    old: str, new: str, field: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert old in GOOD
     path = _file(tmp_path, GOOD.replace(old, new, 1))
     err = _refused(["run", str(path), "--mode", "inprocess", "--no-record", "--quiet"], capsys)
@@ -121,11 +122,18 @@ def test_a_start_inside_a_box_is_refused() -> None:
 
 
 def test_a_line_chain_with_alternating_sides_puts_two_robots_on_one_place() -> None:
-    text = GOOD.replace("count = 2", "count = 3").replace(
-        "start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0]]",
-        "start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0], [-1.4, 0.0, 0.0]]").replace(
-        'formation = "column"', 'relations = [{robot = 0}, {robot = 1, leader = 0, kind = "line", '
-        'side = 1}, {robot = 2, leader = 1, kind = "line", side = -1}]')
+    text = (
+        GOOD.replace("count = 2", "count = 3")
+        .replace(
+            "start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0]]",
+            "start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0], [-1.4, 0.0, 0.0]]",
+        )
+        .replace(
+            'formation = "column"',
+            'relations = [{robot = 0}, {robot = 1, leader = 0, kind = "line", '
+            'side = 1}, {robot = 2, leader = 1, kind = "line", side = -1}]',
+        )
+    )
     with pytest.raises(ScenarioError, match=r"phase\[0\]: robots 0 and 2 have desired places 0\.000 m apart"):
         parse_scenario(text)
     # the same chain on one side is a proper line
@@ -133,8 +141,7 @@ def test_a_line_chain_with_alternating_sides_puts_two_robots_on_one_place() -> N
 
 
 def test_negative_start_d_is_refused() -> None:
-    text = GOOD.replace("start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0]]",
-                        'start_formation = "column"\nstart_d = -0.5')
+    text = GOOD.replace("start = [[0.0, 0.0, 0.0], [-0.7, 0.0, 0.0]]", 'start_formation = "column"\nstart_d = -0.5')
     with pytest.raises(ScenarioError, match=r"team.start_d: expected float >= 0.0, got -0.5"):
         parse_scenario(text)
 
@@ -144,10 +151,12 @@ def test_unknown_key_in_a_phase_gets_a_did_you_mean() -> None:
         parse_scenario(GOOD.replace("tolerance = 0.1", "tolerence = 0.1"))
 
 
-@pytest.mark.parametrize("data", [b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "name = 'caf\xe9'".encode("latin-1"),
-                                  b"[scenario]\nduration_s = 1\x00\n"], ids=["binary", "latin-1", "nul"])
-def test_a_binary_or_non_utf8_file_is_refused(data: bytes, tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "data",
+    [b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "name = 'caf\xe9'".encode("latin-1"), b"[scenario]\nduration_s = 1\x00\n"],
+    ids=["binary", "latin-1", "nul"],
+)
+def test_a_binary_or_non_utf8_file_is_refused(data: bytes, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "bad.toml"
     path.write_bytes(data)
     err = _refused(["run", str(path), "--mode", "inprocess", "--no-record", "--quiet"], capsys)
@@ -184,10 +193,10 @@ OPTION_CASES = [
 ]
 
 
-@pytest.mark.parametrize(("options", "origin", "field"), OPTION_CASES,
-                         ids=[" ".join(c[0]) for c in OPTION_CASES])
-def test_a_bad_option_is_refused_naming_it(options: list[str], origin: str, field: str,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(("options", "origin", "field"), OPTION_CASES, ids=[" ".join(c[0]) for c in OPTION_CASES])
+def test_a_bad_option_is_refused_naming_it(
+    options: list[str], origin: str, field: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     err = _refused(["run", "fig9-diamond-column", "--mode", "inprocess", "--quiet", *options], capsys)
     assert origin in err and field in err, err
 
@@ -196,18 +205,24 @@ def test_out_a_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "not a regular file" in _refused(["run", "--out", str(tmp_path), "--quiet"], capsys)
 
 
-@pytest.mark.parametrize(("options", "field"), [(["--seeds", "0"], "--seeds"), (["--jobs", "0"], "--jobs"),
-                                                (["--drop", "0,2"], "fault[0].drop"),
-                                                (["--latency", "nan"], "fault[0].latency")])
-def test_sweep_options_are_validated(options: list[str], field: str, tmp_path: Path,
-                                     capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    ("options", "field"),
+    [
+        (["--seeds", "0"], "--seeds"),
+        (["--jobs", "0"], "--jobs"),
+        (["--drop", "0,2"], "fault[0].drop"),
+        (["--latency", "nan"], "fault[0].latency"),
+    ],
+)
+def test_sweep_options_are_validated(
+    options: list[str], field: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     err = _refused(["sweep", "fig9-diamond-column", "--out", str(tmp_path / "s"), "--quiet", *options], capsys)
     assert field in err
     assert not (tmp_path / "s").exists(), "nothing runs, nothing is written"
 
 
-def test_sweep_into_a_folder_of_another_sweep_is_refused(tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_sweep_into_a_folder_of_another_sweep_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "fig9-diamond-column-lat0-drop0-seed1-raw.mcap").write_bytes(b"a recording")
     err = _refused(["sweep", "fig9-diamond-column", "--out", str(tmp_path), "--quiet"], capsys)
     assert "another sweep" in err and "new folder" in err
@@ -234,8 +249,11 @@ def test_set_dt_is_one_value_everywhere() -> None:
 
 def test_set_dt_runs_with_that_dt(capsys: pytest.CaptureFixture[str]) -> None:
     import json
-    assert main(["run", "--mode", "inprocess", "--no-record", "--quiet", "--json",
-                 "--duration", "3", "--set", "dt=0.1"]) == 0
+
+    assert (
+        main(["run", "--mode", "inprocess", "--no-record", "--quiet", "--json", "--duration", "3", "--set", "dt=0.1"])
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)
     assert summary["ticks"] == 30 and summary["sim_s"] == pytest.approx(3.0) and summary["complete"]
 
@@ -243,8 +261,9 @@ def test_set_dt_runs_with_that_dt(capsys: pytest.CaptureFixture[str]) -> None:
 def test_a_subprocess_shows_no_traceback(tmp_path: Path) -> None:
     path = tmp_path / "bad.toml"
     path.write_bytes(b"\xff\xfe\x00garbage")
-    done = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(path)], capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "run", str(path)], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 2 and "Traceback" not in done.stderr and "not UTF-8" in done.stderr
 
 

@@ -50,8 +50,10 @@ def rewrite(src: Path, dst: Path, truth: Callable[[dict[str, object]], dict[str,
         writer = Writer(sink)
         writer.start()
         schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
-        channels = {cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0),
-                                                 dict(c.metadata)) for cid, c in summary.channels.items()}
+        channels = {
+            cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), dict(c.metadata))
+            for cid, c in summary.channels.items()
+        }
         for meta in reader.iter_metadata():
             writer.add_metadata(meta.name, dict(meta.metadata))
         for _, channel, message in reader.iter_messages(log_time_order=False):
@@ -72,14 +74,14 @@ def test_the_whole_run_is_complete_and_exits_0(fig9: Path, capsys: pytest.Captur
     assert main(["report", str(fig9)]) == 0
 
 
-def test_missing_ticks_make_the_run_incomplete(fig9: Path, tmp_path: Path,
-                                               capsys: pytest.CaptureFixture[str]) -> None:
+def test_missing_ticks_make_the_run_incomplete(fig9: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A world stopped for a while (SIGSTOP) left ticks unrecorded: listed, and exit 3."""
     gap = rewrite(fig9, tmp_path / "gap.mcap", lambda r: None if 100 <= int(r["tick"]) <= 121 else r)  # type: ignore[call-overload]
     summary = report(gap)
     assert summary["complete"] is False and summary["converged"] is False
-    assert summary["gaps"] == [{"from_tick": 100, "to_tick": 121, "from_s": 5.0, "to_s": 6.05, "ticks": 22,
-                                "why": GAP_UNRECORDED}]
+    assert summary["gaps"] == [
+        {"from_tick": 100, "to_tick": 121, "from_s": 5.0, "to_s": 6.05, "ticks": 22, "why": GAP_UNRECORDED}
+    ]
     assert summary["ticks"] == 1100  # the run's length is still its last tick
     assert main(["report", str(gap)]) == 3
     out = capsys.readouterr().out
@@ -92,15 +94,18 @@ def test_a_run_cut_short_is_incomplete(fig9: Path, tmp_path: Path) -> None:
     summary = report(cut)
     assert summary["complete"] is False and summary["converged"] is False
     assert summary["recording_finished"] is True
-    assert summary["gaps"] == [{"from_tick": 644, "to_tick": 1100, "from_s": 32.2, "to_s": 55.0, "ticks": 457,
-                                "why": GAP_ENDED_EARLY}]
+    assert summary["gaps"] == [
+        {"from_tick": 644, "to_tick": 1100, "from_s": 32.2, "to_s": 55.0, "ticks": 457, "why": GAP_ENDED_EARLY}
+    ]
     assert [p["formation"] for p in summary["phases"]] == ["line", "diamond"]
 
 
-def test_dead_agents_in_a_cut_recording_are_measured(fig9: Path, tmp_path: Path,
-                                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_dead_agents_in_a_cut_recording_are_measured(
+    fig9: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The SIGKILLed agent's run: dead from tick 300, recording ends before the last phase
     (this was an IndexError in phases_with_losses)."""
+
     def kill(record: dict[str, object]) -> dict[str, object] | None:
         tick = int(record["tick"])  # type: ignore[call-overload]
         if tick >= 900:
@@ -143,8 +148,9 @@ def _foreign(path: Path, topic: str, payload: bytes) -> Path:
 
 
 @pytest.mark.parametrize("command", ["report", "render"])
-def test_another_tools_files_get_a_message(command: str, fig9: Path, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_another_tools_files_get_a_message(
+    command: str, fig9: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     files = {
         "not this project's": _foreign(tmp_path / "truth.mcap", "/world/truth", b'{"foo": 1}'),
         "holds no /world/truth": _foreign(tmp_path / "other.mcap", "/camera", b"{}"),
@@ -206,22 +212,29 @@ def test_timeline_lays_rows_by_tick_and_names_every_gap() -> None:
     line = timeline([0, 1, 3, 3, 4], poses, [[]] * 5, 2, 0.1, expected_ticks=6, finished=False)
     assert np.isnan(line.poses[2]).all() and np.array_equal(line.poses[3], poses[2])  # first of a repeat
     assert [(g["from_tick"], g["to_tick"], g["why"]) for g in line.gaps] == [
-        (2, 2, GAP_UNRECORDED), (5, 6, GAP_CUT_OFF)]
+        (2, 2, GAP_UNRECORDED),
+        (5, 6, GAP_CUT_OFF),
+    ]
     assert timeline([0, 1, 2], poses[:3], [[]] * 3, 2, 0.1, expected_ticks=2).gaps == []
 
 
 def test_a_standing_team_leader_holds_its_heading() -> None:
     """The column case: the leader arrives and stops; its heading stays (no noise), the places of
     its followers with it, so a team standing in formation is judged converged, and stays so."""
-    text = (CASES / "column-4.toml").read_text().replace("duration_s = 10", "duration_s = 90").replace(
-        "at = [18.0, 0.0]", "at = [6.0, 0.0]").replace("converge_within_s = 5", "converge_within_s = 30").replace(
-        "seed = 1", "seed = 2")
+    text = (
+        (CASES / "column-4.toml")
+        .read_text()
+        .replace("duration_s = 10", "duration_s = 90")
+        .replace("at = [18.0, 0.0]", "at = [6.0, 0.0]")
+        .replace("converge_within_s = 5", "converge_within_s = 30")
+        .replace("seed = 1", "seed = 2")
+    )
     scenario = parse_scenario(text)
     out = deploy.inprocess.run_inprocess(scenario, scenario_params(scenario))
     poses = out.truth.poses()
     arrived = int(np.argmax(np.hypot(poses[:, 0, 0] - 6.0, poses[:, 0, 1]) < 0.1))
     assert 0 < arrived < len(poses) - 400, "the leader reaches its target with a minute to stand"
-    assert np.all(poses[arrived + 1:, 0, 2] == poses[arrived + 1, 0, 2]), "the standing leader turned"
+    assert np.all(poses[arrived + 1 :, 0, 2] == poses[arrived + 1, 0, 2]), "the standing leader turned"
     summary = run_scenario(scenario, scenario_params(scenario), record=False).summary
     phase = summary["phases"][0]
     assert phase["converged"] and phase["final_within_tolerance"], phase

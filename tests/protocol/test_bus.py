@@ -14,6 +14,7 @@ Log = list[tuple[str, str, bytes]]
 def _recorder(log: Log, name: str) -> Callback:
     def callback(key: str, payload: bytes) -> None:
         log.append((name, key, payload))
+
     return callback
 
 
@@ -42,10 +43,14 @@ def test_fifo_across_keys_and_subscribers_in_subscription_order() -> None:
         bus.publish(key, payload)
     assert bus.pump() == 8
     assert log == [
-        ("all", "x/b", b"1"), ("b", "x/b", b"1"),
-        ("all", "x/a", b"2"), ("a", "x/a", b"2"),
-        ("all", "x/b", b"3"), ("b", "x/b", b"3"),
-        ("all", "x/a", b"4"), ("a", "x/a", b"4"),
+        ("all", "x/b", b"1"),
+        ("b", "x/b", b"1"),
+        ("all", "x/a", b"2"),
+        ("a", "x/a", b"2"),
+        ("all", "x/b", b"3"),
+        ("b", "x/b", b"3"),
+        ("all", "x/a", b"4"),
+        ("a", "x/a", b"4"),
     ]
 
 
@@ -58,28 +63,31 @@ def test_unmatched_key_is_dropped() -> None:
     assert log == [] and bus.pending == 0
 
 
-@pytest.mark.parametrize(("expr", "key", "matches"), [
-    ("a/*", "a/b", True),
-    ("a/*", "a/b/c", False),  # * is exactly one chunk
-    ("a/*", "a", False),
-    ("*/b", "x/b", True),
-    ("a/*/c", "a/x/c", True),
-    ("a/*/c", "a/x/y/c", False),
-    ("a/**", "a", True),  # ** is zero or more chunks
-    ("a/**", "a/b", True),
-    ("a/**", "a/b/c/d", True),
-    ("a/**", "b/a", False),
-    ("**/c", "c", True),
-    ("**/c", "a/b/c", True),
-    ("**/c", "a/b/c/d", False),
-    ("a/**/d", "a/d", True),
-    ("a/**/d", "a/b/c/d", True),
-    ("a/**/d", "a/b/c", False),
-    ("a/b", "a/b", True),
-    ("a/b", "a/bb", False),
-    ("a/$*b", "a/xxb", True),  # $* inside a chunk
-    ("a/$*b", "a/xxc", False),
-])
+@pytest.mark.parametrize(
+    ("expr", "key", "matches"),
+    [
+        ("a/*", "a/b", True),
+        ("a/*", "a/b/c", False),  # * is exactly one chunk
+        ("a/*", "a", False),
+        ("*/b", "x/b", True),
+        ("a/*/c", "a/x/c", True),
+        ("a/*/c", "a/x/y/c", False),
+        ("a/**", "a", True),  # ** is zero or more chunks
+        ("a/**", "a/b", True),
+        ("a/**", "a/b/c/d", True),
+        ("a/**", "b/a", False),
+        ("**/c", "c", True),
+        ("**/c", "a/b/c", True),
+        ("**/c", "a/b/c/d", False),
+        ("a/**/d", "a/d", True),
+        ("a/**/d", "a/b/c/d", True),
+        ("a/**/d", "a/b/c", False),
+        ("a/b", "a/b", True),
+        ("a/b", "a/bb", False),
+        ("a/$*b", "a/xxb", True),  # $* inside a chunk
+        ("a/$*b", "a/xxc", False),
+    ],
+)
 def test_wildcards_follow_zenoh_rules(expr: str, key: str, matches: bool) -> None:
     bus = InProcessBus()
     log: Log = []
@@ -102,8 +110,10 @@ def test_run_keys_and_recorder_subscription() -> None:
     bus.publish("formations/other/robot/3/cmd", b"other run")
     bus.pump()
     assert [p for _, _, p in everything] == [b"c3", b"s3", b"c12"]
-    assert [(k, p) for _, k, p in cmds] == [("formations/run1/robot/3/cmd", b"c3"),
-                                            ("formations/run1/robot/12/cmd", b"c12")]
+    assert [(k, p) for _, k, p in cmds] == [
+        ("formations/run1/robot/3/cmd", b"c3"),
+        ("formations/run1/robot/12/cmd", b"c12"),
+    ]
 
 
 def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
@@ -113,9 +123,20 @@ def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
     heard: Log = []
     for expr in keys.recorded():
         bus.subscribe(expr, _recorder(heard, "rec"))
-    wire = [keys.sense(3), keys.cmd(3), keys.state(3), keys.diag(3), keys.tick(), keys.truth(),
-            keys.world_map(), keys.team_command(), keys.run_config(), keys.control(), keys.event(),
-            keys.robot_event(3)]
+    wire = [
+        keys.sense(3),
+        keys.cmd(3),
+        keys.state(3),
+        keys.diag(3),
+        keys.tick(),
+        keys.truth(),
+        keys.world_map(),
+        keys.team_command(),
+        keys.run_config(),
+        keys.control(),
+        keys.event(),
+        keys.robot_event(3),
+    ]
     for key in wire:
         bus.publish(key, key.encode())
     bus.pump()

@@ -24,8 +24,12 @@ from protocol.messages import (
     WorldTick,
 )
 
-SETTINGS = settings(max_examples=200, derandomize=True, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = settings(
+    max_examples=200,
+    derandomize=True,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 FEW = settings(SETTINGS, max_examples=60)
 
 # --- strategies and examples, built from each Struct's declared schema -------------
@@ -42,16 +46,24 @@ def _float_bounds(t: mi.FloatType) -> tuple[float, float, bool, bool]:
     low = t.ge if t.ge is not None else t.gt
     high = t.le if t.le is not None else t.lt
     return (
-        -1e300 if low is None else float(low), 1e300 if high is None else float(high),
-        t.gt is not None, t.lt is not None,
+        -1e300 if low is None else float(low),
+        1e300 if high is None else float(high),
+        t.gt is not None,
+        t.lt is not None,
     )
 
 
 def strategy_for(t: mi.Type) -> st.SearchStrategy[Any]:
     if isinstance(t, mi.FloatType):
         low, high, ex_low, ex_high = _float_bounds(t)
-        return st.floats(min_value=low, max_value=high, exclude_min=ex_low, exclude_max=ex_high,
-                         allow_nan=False, allow_infinity=False)
+        return st.floats(
+            min_value=low,
+            max_value=high,
+            exclude_min=ex_low,
+            exclude_max=ex_high,
+            allow_nan=False,
+            allow_infinity=False,
+        )
     if isinstance(t, mi.IntType):
         low = t.ge if t.ge is not None else (t.gt + 1 if t.gt is not None else I64[0])
         high = t.le if t.le is not None else (t.lt - 1 if t.lt is not None else I64[1])
@@ -77,8 +89,9 @@ def strategy_for(t: mi.Type) -> st.SearchStrategy[Any]:
         return st.builds(t.cls, **fields)
     if isinstance(t, mi.DataclassType):  # FaultRule: valid values only (its __post_init__ checks)
         probability = st.floats(min_value=0.0, max_value=1.0)
-        return st.builds(t.cls, drop=probability, duplicate=probability,
-                         latency=st.floats(min_value=0.0, max_value=100.0))
+        return st.builds(
+            t.cls, drop=probability, duplicate=probability, latency=st.floats(min_value=0.0, max_value=100.0)
+        )
     raise TypeError(f"no strategy for field type {t!r}: extend tests/protocol/test_codec.py")
 
 
@@ -86,8 +99,11 @@ def sample_for(t: mi.Type) -> Any:
     """A deterministic valid value with every optional part present (a float in every float slot)."""
     if isinstance(t, mi.FloatType):
         low, high, ex_low, ex_high = _float_bounds(t)
-        return next(v for v in (0.5, 1.5, -0.5, 0.0) if (low < v or (low == v and not ex_low))
-                    and (v < high or (v == high and not ex_high)))
+        return next(
+            v
+            for v in (0.5, 1.5, -0.5, 0.0)
+            if (low < v or (low == v and not ex_low)) and (v < high or (v == high and not ex_high))
+        )
     if isinstance(t, mi.IntType):
         low = t.ge if t.ge is not None else (t.gt + 1 if t.gt is not None else 1)
         return max(low, 1) if t.le is None or max(low, 1) <= t.le else low
@@ -108,8 +124,7 @@ def sample_for(t: mi.Type) -> Any:
     if isinstance(t, mi.StructType):
         return t.cls(**{f.name: sample_for(f.type) for f in t.fields if f.name != "schema"})
     if isinstance(t, mi.DataclassType):
-        return t.cls(**{f.name: sample_for(f.type) for f in t.fields
-                        if f.name not in ("from_s", "until_s")})
+        return t.cls(**{f.name: sample_for(f.type) for f in t.fields if f.name not in ("from_s", "until_s")})
     raise TypeError(f"no sample for field type {t!r}: extend tests/protocol/test_codec.py")
 
 
@@ -131,12 +146,14 @@ def _expect_codec_error_only(payload: bytes, kind: type[Message] | None) -> None
 
 def _builtins(message: Message) -> Any:
     """to_builtins with every tuple made a list, so that leaves can be replaced in place."""
+
     def listify(x: Any) -> Any:
         if isinstance(x, dict):
             return {k: listify(v) for k, v in x.items()}
         if isinstance(x, list | tuple):
             return [listify(v) for v in x]
         return x
+
     return listify(to_builtins(message))
 
 
@@ -218,10 +235,16 @@ def test_wrong_type_is_codec_error(message: Message) -> None:
 # --- malformed input: CodecError and nothing else --------------------------------
 
 json_like = st.recursive(
-    st.none() | st.booleans() | st.integers(min_value=-(2**63), max_value=2**64 - 1) | st.floats()
-    | st.text(max_size=10) | st.binary(max_size=10),
-    lambda children: st.lists(children, max_size=5)
-    | st.dictionaries(st.text(max_size=10) | st.integers(-3, 3), children, max_size=5),
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**63), max_value=2**64 - 1)
+    | st.floats()
+    | st.text(max_size=10)
+    | st.binary(max_size=10),
+    lambda children: (
+        st.lists(children, max_size=5)
+        | st.dictionaries(st.text(max_size=10) | st.integers(-3, 3), children, max_size=5)
+    ),
     max_leaves=25,
 )
 TAGS = [to_builtins(m)["type"] for m in EXAMPLES] + ["bogus", ""]
@@ -264,10 +287,19 @@ def test_mutated_valid_message_only_codec_error(kind: type[Message], data: st.Da
     _expect_codec_error_only(payload, None)
 
 
-@pytest.mark.parametrize("payload", [
-    b"", b"\xc1", b"\xdd\xff\xff\xff\xff", b"\xdf\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff",
-    b"\x91" * 10_000 + b"\xc0", msgspec.msgpack.encode({"type": "bogus", "schema": 1}),
-], ids=["empty", "reserved", "huge-array", "huge-map", "huge-bin", "deep", "unknown-tag"])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xc1",
+        b"\xdd\xff\xff\xff\xff",
+        b"\xdf\xff\xff\xff\xff",
+        b"\xc6\xff\xff\xff\xff",
+        b"\x91" * 10_000 + b"\xc0",
+        msgspec.msgpack.encode({"type": "bogus", "schema": 1}),
+    ],
+    ids=["empty", "reserved", "huge-array", "huge-map", "huge-bin", "deep", "unknown-tag"],
+)
 @pytest.mark.parametrize("kind", KINDS_AND_ANY, ids=KIND_IDS)
 def test_crafted_payloads_are_codec_errors(payload: bytes, kind: type[Message] | None) -> None:
     with pytest.raises(CodecError):

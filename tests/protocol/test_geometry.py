@@ -14,8 +14,7 @@ from protocol.messages import SensorSpec
 from world.arena import make_arena
 from world.sensors import SensorLayout, read_ir
 
-SPEC = SensorSpec(zeta=[-1.2, -0.6, 0.0, 0.6, 1.2, math.pi], sector_width=0.5, rays_per_sensor=5,
-                  range_m=1.0)
+SPEC = SensorSpec(zeta=[-1.2, -0.6, 0.0, 0.6, 1.2, math.pi], sector_width=0.5, rays_per_sensor=5, range_m=1.0)
 
 
 def test_the_agent_and_the_world_cast_the_same_rays() -> None:
@@ -37,8 +36,9 @@ def test_the_agents_prediction_of_a_disc_is_the_worlds_reading_to_the_bit(seed: 
     layout = SensorLayout(np.asarray(SPEC.zeta), SPEC.sector_width, SPEC.rays_per_sensor, SPEC.range_m)
     arena = make_arena((-50.0, -50.0, 50.0, 50.0))  # walls out of range
     read = read_ir(np.stack([me, other]), radii, layout, arena, method="dense")[0]
-    predicted = predicted_disc_readings(me[0], me[1], me[2], radii[0], layout.ray_offsets(),
-                                        other[0], other[1], radii[1])
+    predicted = predicted_disc_readings(
+        me[0], me[1], me[2], radii[0], layout.ray_offsets(), other[0], other[1], radii[1]
+    )
     seen = predicted < SPEC.range_m
     assert np.array_equal(read[seen], predicted[seen])
     assert np.all(read[~seen] == SPEC.range_m)

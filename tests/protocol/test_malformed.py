@@ -46,8 +46,9 @@ def test_the_first_at_once_then_one_summary_a_second_and_the_rest_on_flush() -> 
         strays.note(("a", "b", "c")[k % 3], f"error {k}")
     assert lines[0] == "malformed message on a: error 0"
     assert 5 <= len(lines) <= 6, lines
-    assert re.match(r"\d+ malformed messages \([abc] x\d+, [abc] x\d+, [abc] x\d+; \d+ in all\); the last on ",
-                    lines[1]), lines[1]
+    assert re.match(
+        r"\d+ malformed messages \([abc] x\d+, [abc] x\d+, [abc] x\d+; \d+ in all\); the last on ", lines[1]
+    ), lines[1]
     strays.flush()
     strays.flush()  # nothing left: no line
     assert len(lines) <= 7
@@ -64,8 +65,9 @@ def test_a_summary_names_at_most_five_keys_most_frequent_first() -> None:
         for _ in range(k + 1):
             strays.note(f"k{k:02d}", "x")
     strays.flush()
-    assert lines[1].startswith("210 malformed messages (k19 x20, k18 x19, k17 x18, k16 x17, k15 x16, "
-                               "15 more keys; 211 in all)")
+    assert lines[1].startswith(
+        "210 malformed messages (k19 x20, k18 x19, k17 x18, k16 x17, k15 x16, 15 more keys; 211 in all)"
+    )
 
 
 def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_path: Path) -> None:
@@ -89,8 +91,7 @@ def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_pat
                 buses[0].publish(key, JUNK)
 
     started = time.monotonic()
-    output = run_inprocess(scenario, params, run=keys.run, attach=attach, config=config,
-                           between_ticks=flood)
+    output = run_inprocess(scenario, params, run=keys.run, attach=attach, config=config, between_ticks=flood)
     recorder.close()
     wall_s = time.monotonic() - started
     sent = per_tick * scenario.ticks  # on each key (the last tick is followed by no flood)
@@ -99,8 +100,9 @@ def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_pat
     # the world (robot 1's cmd, team commands): a truth counts what came before its tick began
     assert output.truth.truths[-1].malformed == 2 * (sent - per_tick)
     assert recorder.malformed == 3 * sent  # robot 0's state and diag, the team commands
-    events = [m for m in iter_messages(tmp_path / "flood.mcap")
-              if isinstance(m, RecordedMessage) and m.topic == "/events"]
+    events = [
+        m for m in iter_messages(tmp_path / "flood.mcap") if isinstance(m, RecordedMessage) and m.topic == "/events"
+    ]
     # four processes, each: the first at once, at most one summary a second, one on close
     bound = 4 * (wall_s + 2)
     assert sum(b"malformed" in m.data for m in events) <= bound, (len(events), wall_s)

@@ -16,6 +16,5 @@ def viewer_dir() -> Path:
     """The folder with Lichtblick's web build, schema-check.cjs and check.mjs (skips if absent)."""
     path = Path(os.environ.get("FORMATIONS_VIEWER", REPO.parent / "shared" / "viewer"))
     if not (path / "schema-check.cjs").is_file():
-        pytest.skip(f"no viewer at {path} (put ../shared/viewer beside the repository, "
-                    "or set FORMATIONS_VIEWER)")
+        pytest.skip(f"no viewer at {path} (put ../shared/viewer beside the repository, or set FORMATIONS_VIEWER)")
     return path

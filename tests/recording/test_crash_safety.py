@@ -55,19 +55,38 @@ class Run:
     """``formations run`` as a child process whose stderr progress is read as it comes."""
 
     def __init__(self, out: Path, duration_s: float = LONG_S, *extra: str) -> None:
-        self.command = [sys.executable, "-m", "deploy.cli", "run", SCENARIO, "--mode", "inprocess",
-                        "--duration", str(duration_s), "--out", str(out), *extra]
+        self.command = [
+            sys.executable,
+            "-m",
+            "deploy.cli",
+            "run",
+            SCENARIO,
+            "--mode",
+            "inprocess",
+            "--duration",
+            str(duration_s),
+            "--out",
+            str(out),
+            *extra,
+        ]
         self.process = subprocess.Popen(
-            self.command, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, preexec_fn=_default_sigint)
+            self.command,
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            preexec_fn=_default_sigint,
+        )
         self.stderr = ""
         self.progress: list[float] = []
         self._lock = threading.Lock()
         self._partial = ""
         self._partial_t = -1.0
         self._stdout: list[bytes] = []
-        self._readers = [threading.Thread(target=self._read, daemon=True),
-                         threading.Thread(target=self._read_stdout, daemon=True)]
+        self._readers = [
+            threading.Thread(target=self._read, daemon=True),
+            threading.Thread(target=self._read_stdout, daemon=True),
+        ]
         for reader in self._readers:
             reader.start()
 
@@ -118,7 +137,8 @@ class Run:
         raise AssertionError(
             f"`{' '.join(self.command)}` did not reach t >= {t_s} s within {timeout_s} s "
             f"(exit code {self.process.poll()}, last progress t = {self.last_t}); "
-            f"stderr tail: {self.stderr[-800:]!r}")
+            f"stderr tail: {self.stderr[-800:]!r}"
+        )
 
     def signal(self, signum: int) -> None:
         os.kill(self.process.pid, signum)
@@ -128,8 +148,9 @@ class Run:
         try:
             code = self.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f"pid {self.process.pid} still running {timeout_s} s on; "
-                                 f"stderr tail: {self.stderr[-800:]!r}") from None
+            raise AssertionError(
+                f"pid {self.process.pid} still running {timeout_s} s on; stderr tail: {self.stderr[-800:]!r}"
+            ) from None
         self._join()
         return code
 
@@ -159,8 +180,14 @@ def summary_of(path: Path) -> Summary | None:
 
 
 def formations_report(path: Path) -> dict[str, Any]:
-    done = subprocess.run([*_formations(), "report", str(path), "--json"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    done = subprocess.run(
+        [*_formations(), "report", str(path), "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
     assert done.returncode in (0, 3), f"formations report exited {done.returncode}: {done.stderr}"
     result: dict[str, Any] = json.loads(done.stdout)
     # 0 for a complete run, 3 (EXIT_INCOMPLETE) for one with gaps: the status is the summary's
@@ -215,8 +242,9 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     assert len(recording.truths) - 1 == measures["ticks"]
 
 
-@pytest.mark.parametrize(("signum", "exit_code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)],
-                         ids=["sigterm", "sigint"])
+@pytest.mark.parametrize(
+    ("signum", "exit_code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["sigterm", "sigint"]
+)
 def test_a_signal_finishes_the_file(tmp_path: Path, signum: int, exit_code: int) -> None:
     path = tmp_path / f"signal-{signum}.mcap"
     run = Run(path)
@@ -245,8 +273,9 @@ def test_a_normal_end_is_complete_and_indexed(tmp_path: Path) -> None:
     assert measures["ticks"] == live["ticks"] == 500
     assert [p["formation"] for p in measures["phases"]] == ["line", "diamond"]
     volatile = ("wall_s", "out", "recording", "recording_finished", "messages")
-    assert ({k: v for k, v in measures.items() if k not in volatile}
-            == {k: v for k, v in live.items() if k not in volatile})
+    assert {k: v for k, v in measures.items() if k not in volatile} == {
+        k: v for k, v in live.items() if k not in volatile
+    }
 
 
 def test_a_file_cut_anywhere_reads_back_as_a_contiguous_prefix(tmp_path: Path) -> None:

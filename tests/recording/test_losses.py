@@ -66,7 +66,10 @@ def test_a_passing_loss_is_reported_but_not_judged() -> None:
     alive = _alive(range(100, 120))
     parts = phases_with_losses([PHASE], alive, DT)
     assert [(p.formation, p.counts) for p in parts] == [
-        ("column", True), ("column, 1 lost", False), ("column, all back", True)]
+        ("column", True),
+        ("column, 1 lost", False),
+        ("column, all back", True),
+    ]
     results = measure_phases([PHASE], poses, RADII, DT, alive)
     assert not results[1].converged  # 1 s is shorter than hold_s: it cannot settle ...
     summary = summarize(poses, [[] for _ in range(T)], [PHASE], list(RADII), DT, alive=alive)

@@ -57,16 +57,28 @@ def test_a_known_decay_gives_the_known_settling_time_and_errors() -> None:
     poses = _column(T)
     t = np.arange(T) * DT
     poses[:, 1, 1] = 0.5 * np.exp(-t / 2.0)
-    result = measure_phase(PhaseSpec(0, "column", COLUMN, converge_within_s=4.0), T, poses,
-                           reference_headings(poses[:, :, 2], DT), np.full(2, R), DT)
+    result = measure_phase(
+        PhaseSpec(0, "column", COLUMN, converge_within_s=4.0),
+        T,
+        poses,
+        reference_headings(poses[:, :, 2], DT),
+        np.full(2, R),
+        DT,
+    )
     assert result.settling_s == pytest.approx(79 * DT)
     assert result.converged and result.on_time and result.final_within_tolerance
     assert result.final_error_m == pytest.approx(0.5 * math.exp(-t[-1] / 2.0))
     assert result.max_error_after_settle_m == pytest.approx(0.5 * math.exp(-79 * DT / 2.0))
     last10 = 0.5 * np.exp(-t[-200:] / 2.0)
     assert result.steady_error_m == pytest.approx(float(last10.mean()))
-    late = measure_phase(PhaseSpec(0, "column", COLUMN, converge_within_s=3.9), T, poses,
-                         reference_headings(poses[:, :, 2], DT), np.full(2, R), DT)
+    late = measure_phase(
+        PhaseSpec(0, "column", COLUMN, converge_within_s=3.9),
+        T,
+        poses,
+        reference_headings(poses[:, :, 2], DT),
+        np.full(2, R),
+        DT,
+    )
     assert late.converged and not late.on_time
 
 
@@ -75,12 +87,20 @@ def test_the_hold_must_last_hold_s() -> None:
     T = 300
     poses = _column(T)
     poses[100:, 1, 1] = 0.2
-    assert measure_phase(PhaseSpec(0, "column", COLUMN), T, poses, reference_headings(poses[:, :, 2], DT),
-                         np.full(2, R), DT).settling_s is None
+    assert (
+        measure_phase(
+            PhaseSpec(0, "column", COLUMN), T, poses, reference_headings(poses[:, :, 2], DT), np.full(2, R), DT
+        ).settling_s
+        is None
+    )
     poses[101:, 1, 1] = 0.2
     poses[100, 1, 1] = 0.0  # 101 ticks within: 5.0 s held
-    assert measure_phase(PhaseSpec(0, "column", COLUMN), T, poses, reference_headings(poses[:, :, 2], DT),
-                         np.full(2, R), DT).settling_s == 0.0
+    assert (
+        measure_phase(
+            PhaseSpec(0, "column", COLUMN), T, poses, reference_headings(poses[:, :, 2], DT), np.full(2, R), DT
+        ).settling_s
+        == 0.0
+    )
 
 
 def test_a_leader_turning_in_place_swings_the_place_with_the_3_s_reference() -> None:
@@ -123,8 +143,11 @@ def test_phases_after_the_end_and_losses_do_not_crash() -> None:
     T = 100
     alive = np.ones((T, 3), dtype=bool)
     alive[40:, 2] = False
-    team = (Relation(robot=0), Relation(robot=1, leader=0, kind="column", d=0.5),
-            Relation(robot=2, leader=1, kind="column", d=0.5))
+    team = (
+        Relation(robot=0),
+        Relation(robot=1, leader=0, kind="column", d=0.5),
+        Relation(robot=2, leader=1, kind="column", d=0.5),
+    )
     phases = [PhaseSpec(0, "column", team), PhaseSpec(500, "column", team, command=1)]
     parts = phases_with_losses(phases, alive, DT)
     assert [p.start_tick for p in parts] == [0, 40]
@@ -142,9 +165,15 @@ def test_a_phase_not_judged_stays_not_judged_when_losses_split_it() -> None:
     T = 100
     alive = np.ones((T, 3), dtype=bool)
     alive[:10, 2] = False  # robot 2 appears late (a realtime start)
-    team = (Relation(robot=0), Relation(robot=1, leader=0, kind="column", d=0.5),
-            Relation(robot=2, leader=1, kind="column", d=0.5))
-    phases = [PhaseSpec(0, "column", team), PhaseSpec(50, "column", team, command=1, counts=False),
-              PhaseSpec(80, "column", team, command=2)]
+    team = (
+        Relation(robot=0),
+        Relation(robot=1, leader=0, kind="column", d=0.5),
+        Relation(robot=2, leader=1, kind="column", d=0.5),
+    )
+    phases = [
+        PhaseSpec(0, "column", team),
+        PhaseSpec(50, "column", team, command=1, counts=False),
+        PhaseSpec(80, "column", team, command=2),
+    ]
     parts = phases_with_losses(phases, alive, DT)
     assert [(p.start_tick, p.counts) for p in parts] == [(0, False), (10, True), (50, False), (80, True)]

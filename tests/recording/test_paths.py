@@ -31,9 +31,7 @@ def test_claim_creates_the_file_empty_and_suffixes_a_taken_default(tmp_path: Pat
     assert name.read_bytes() == b"a finished run"
 
 
-def test_two_runs_started_in_the_same_second_write_two_files(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_two_runs_started_in_the_same_second_write_two_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     class Frozen(datetime):
         @classmethod
         def now(cls, tz: object = None) -> Frozen:  # type: ignore[override]

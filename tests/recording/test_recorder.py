@@ -39,10 +39,22 @@ SCENARIO = "fig9-diamond-column"
 DURATION_S = 40.0
 ROBOTS = (0, 1, 2, 3)
 VOLATILE = ("wall_s", "out", "recording", "recording_finished", "messages")
-FOXGLOVE = {"/scene": "foxglove.SceneUpdate", "/scene/arena": "foxglove.SceneUpdate",
-            "/tf": "foxglove.FrameTransforms", "/events": "foxglove.Log"}
-REQUIRED_JSON_TOPICS = ("/world/truth", "/team/architecture", "/robot/1/sense", "/robot/1/state",
-                        "/robot/1/cmd", "/robot/1/diag", "/world/tick", "/team/command")
+FOXGLOVE = {
+    "/scene": "foxglove.SceneUpdate",
+    "/scene/arena": "foxglove.SceneUpdate",
+    "/tf": "foxglove.FrameTransforms",
+    "/events": "foxglove.Log",
+}
+REQUIRED_JSON_TOPICS = (
+    "/world/truth",
+    "/team/architecture",
+    "/robot/1/sense",
+    "/robot/1/state",
+    "/robot/1/cmd",
+    "/robot/1/diag",
+    "/world/tick",
+    "/team/command",
+)
 
 
 @dataclass
@@ -109,8 +121,7 @@ def _message_class(schema: Schema) -> type[ProtobufMessage]:
     pool = descriptor_pool.DescriptorPool()
     for file in descriptors.file:
         pool.Add(file)
-    message_class: type[ProtobufMessage] = message_factory.GetMessageClass(
-        pool.FindMessageTypeByName(schema.name))
+    message_class: type[ProtobufMessage] = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
     return message_class
 
 
@@ -305,10 +316,21 @@ def test_architecture_at_the_start_and_at_the_switch(recorded: Recorded) -> None
     radius = {r.id: r.radius for r in recorded.scenario.robots}
     for record, phase in zip(records, recorded.scenario.phases[:2], strict=True):
         expected = [  # a None is left out of the JSON (viewers take no nullable fields)
-            {k: v for k, v in {"id": rel.robot, "radius": radius[rel.robot], "leader": rel.leader,
-                               "relation": rel.kind, "d": rel.d, "theta": rel.theta,
-                               "side": rel.side}.items() if v is not None}
-            for rel in sorted(phase.relations, key=lambda rel: rel.robot)]
+            {
+                k: v
+                for k, v in {
+                    "id": rel.robot,
+                    "radius": radius[rel.robot],
+                    "leader": rel.leader,
+                    "relation": rel.kind,
+                    "d": rel.d,
+                    "theta": rel.theta,
+                    "side": rel.side,
+                }.items()
+                if v is not None
+            }
+            for rel in sorted(phase.relations, key=lambda rel: rel.robot)
+        ]
         assert record["robots"] == expected
     diamond = {r["id"]: r for r in records[1]["robots"]}
     assert "leader" not in diamond[0] and "relation" not in diamond[0]
@@ -320,8 +342,7 @@ def test_architecture_at_the_start_and_at_the_switch(recorded: Recorded) -> None
 def test_team_command_records_the_schedule(recorded: Recorded) -> None:
     # the whole schedule goes out before tick 0, each command effective at its tick
     commands = [json.loads(m.data) for m in recorded.topic("/team/command")]
-    assert [(c["formation"], c["tick"], c["t_s"]) for c in commands] == [
-        ("diamond", 400, 20.0), ("column", 1200, 60.0)]
+    assert [(c["formation"], c["tick"], c["t_s"]) for c in commands] == [("diamond", 400, 20.0), ("column", 1200, 60.0)]
 
 
 # --- times ---------------------------------------------------------------------
@@ -413,8 +434,7 @@ def test_a_malformed_payload_is_a_warning_event_not_a_record(tmp_path: Path) -> 
     recorder.on_message(keys.cmd(2), encode(Cmd(tick=4, robot=2, v=0.1, omega=0.0)))  # ignored
     assert recorder.malformed == 1
     messages = [m for m in iter_messages(path) if isinstance(m, RecordedMessage)]
-    assert [m.topic for m in messages] == ["/team/architecture", "/scene/arena", "/events", "/events",
-                                           "/robot/2/cmd"]
+    assert [m.topic for m in messages] == ["/team/architecture", "/scene/arena", "/events", "/events", "/robot/2/cmd"]
     log_class = _message_class(messages[3].schema)  # type: ignore[arg-type]
     warning = log_class.FromString(messages[3].data)
     assert log_class.DESCRIPTOR.fields_by_name["level"].enum_type.values_by_number[warning.level].name == "WARNING"

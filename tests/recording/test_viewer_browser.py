@@ -70,10 +70,35 @@ def replay(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[s
     shutil.rmtree(out, ignore_errors=True)
     started = time.monotonic()
     done = subprocess.run(
-        ["node", str(work / "check.mjs"), "--app", str(viewer_dir / "lichtblick-web"), "--mcap", str(mcap),
-         "--layout", str(LAYOUT), "--out", str(out), "--seek", "0.5", "--raw-topic", "",
-         "--follow", "team_leader", "--play-speed", "3", "--chromium", CHROMIUM, "--timeout", "420"],
-        capture_output=True, text=True, timeout=480, check=False)
+        [
+            "node",
+            str(work / "check.mjs"),
+            "--app",
+            str(viewer_dir / "lichtblick-web"),
+            "--mcap",
+            str(mcap),
+            "--layout",
+            str(LAYOUT),
+            "--out",
+            str(out),
+            "--seek",
+            "0.5",
+            "--raw-topic",
+            "",
+            "--follow",
+            "team_leader",
+            "--play-speed",
+            "3",
+            "--chromium",
+            CHROMIUM,
+            "--timeout",
+            "420",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=480,
+        check=False,
+    )
     summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
     summary["_exit"], summary["_log"] = done.returncode, done.stdout[-3000:] + done.stderr[-3000:]
     summary["_seconds"] = time.monotonic() - started
@@ -125,8 +150,7 @@ def test_the_recording_and_layout_open_with_no_problems(replay: dict[str, Any]) 
 
 def test_the_topics_tab_lists_every_channel(replay: dict[str, Any]) -> None:
     assert sorted(set(replay["topicsTab"])) == replay["_topics"]
-    assert {"/world/truth", "/scene", "/scene/arena", "/tf", "/events", "/robot/3/diag"} <= set(
-        replay["_topics"])
+    assert {"/world/truth", "/scene", "/scene/arena", "/tf", "/events", "/robot/3/diag"} <= set(replay["_topics"])
 
 
 @pytest.mark.parametrize("plot", ["heading", "speed", "desired"])
@@ -203,10 +227,28 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     # the viewer first: it retries the connection until the run's recorder serves it,
     # so it is subscribed before the run's first tick, whatever the machine's load
     viewer = subprocess.Popen(
-        ["node", str(work / "live_check.mjs"), "--app", str(viewer_dir / "lichtblick-web"),
-         "--ws", f"ws://127.0.0.1:{port + 1}", "--layout", str(LAYOUT), "--out", str(out),
-         "--until", "formation switch to column", "--timeout", "150", "--chromium", CHROMIUM],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            "node",
+            str(work / "live_check.mjs"),
+            "--app",
+            str(viewer_dir / "lichtblick-web"),
+            "--ws",
+            f"ws://127.0.0.1:{port + 1}",
+            "--layout",
+            str(LAYOUT),
+            "--out",
+            str(out),
+            "--until",
+            "formation switch to column",
+            "--timeout",
+            "150",
+            "--chromium",
+            CHROMIUM,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     run: subprocess.Popen[str] | None = None
     lines: list[str] = []
     try:
@@ -217,9 +259,27 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
                 break
         assert "layout imported" in "".join(lines), f"the viewer did not start: {''.join(lines)[-3000:]}"
         run = subprocess.Popen(
-            [sys.executable, "-m", "deploy.cli", "run", str(SCENARIO), "--mode", "realtime",
-             "--duration", "120", "--live", str(port), "--out", str(work / "live.mcap"), "--quiet"],
-            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            [
+                sys.executable,
+                "-m",
+                "deploy.cli",
+                "run",
+                str(SCENARIO),
+                "--mode",
+                "realtime",
+                "--duration",
+                "120",
+                "--live",
+                str(port),
+                "--out",
+                str(work / "live.mcap"),
+                "--quiet",
+            ],
+            cwd=REPO,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         lines += viewer.stdout.readlines()
         viewer_code = viewer.wait(timeout=400)
         # the viewer has seen what it needs; the run (120 s, so it outlasts a slow browser)

@@ -45,7 +45,10 @@ from recording.records import ArchitectureRecord, MapRecord, TruthRecord, map_re
 
 PAPER_SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("fig*.toml"))
 RECORDED_TYPES = [t for t in MESSAGE_TYPES if t not in (RunConfig, WorldMap)] + [
-    TruthRecord, ArchitectureRecord, MapRecord]
+    TruthRecord,
+    ArchitectureRecord,
+    MapRecord,
+]
 """What the JSON channels carry (the map as its record, the configuration in the metadata)."""
 
 
@@ -53,8 +56,13 @@ def _viewer_check(viewer_dir: Path, path: Path) -> dict[str, dict[str, str]]:
     """The viewer parser's verdict per topic."""
     if shutil.which("node") is None:
         pytest.skip("node is not installed: the viewer's channel parser cannot run")
-    done = subprocess.run(["node", str(viewer_dir / "schema-check.cjs"), str(path)],
-                          capture_output=True, text=True, timeout=120, check=False)
+    done = subprocess.run(
+        ["node", str(viewer_dir / "schema-check.cjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     try:
         verdicts: dict[str, dict[str, str]] = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -108,13 +116,30 @@ def test_enums_are_typed_tuples_are_items_of_one_type_and_nullables_optional() -
     assert relation["side"]["type"] == "integer" and relation["side"]["enum"] == [-1, 1]
     target = schemas.viewer_schema(Sense)["properties"]["target"]
     assert (target["type"], target["items"]["type"], target["minItems"], target["maxItems"]) == (
-        "array", "number", 2, 2)
+        "array",
+        "number",
+        2,
+        2,
+    )
 
 
 def test_a_none_is_left_out_and_the_message_still_validates_and_decodes() -> None:
-    diag = Diag(tick=1, t_s=0.05, robot=0, regime="leader", leader=None, phi=0.1, v=0.2,
-                f_obstacles=0.0, f_formation=0.0, phi_dot=0.0, omega=0.0, v_d=0.2, masked=0,
-                compute_us=3.0)
+    diag = Diag(
+        tick=1,
+        t_s=0.05,
+        robot=0,
+        regime="leader",
+        leader=None,
+        phi=0.1,
+        v=0.2,
+        f_obstacles=0.0,
+        f_formation=0.0,
+        phi_dot=0.0,
+        omega=0.0,
+        v_d=0.2,
+        masked=0,
+        compute_us=3.0,
+    )
     data = schemas.encode(diag)
     assert "leader" not in json.loads(data)
     Draft202012Validator(schemas.viewer_schema(Diag)).validate(json.loads(data))
@@ -123,8 +148,9 @@ def test_a_none_is_left_out_and_the_message_still_validates_and_decodes() -> Non
     event = Event(t_s=1.0, text="null and none")
     assert json.loads(schemas.encode(event))["text"] == "null and none"
     # the map's record goes back to the same WorldMap
-    world = WorldMap(bounds=(-1.0, -2.0, 3.0, 4.0), circles=[(1.0, 1.0, 0.5)],
-                     polygons=[[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]])
+    world = WorldMap(
+        bounds=(-1.0, -2.0, 3.0, 4.0), circles=[(1.0, 1.0, 0.5)], polygons=[[(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)]]
+    )
     assert world_map(msgspec.json.decode(schemas.encode(map_record(world)), type=MapRecord)) == world
 
 
@@ -132,17 +158,22 @@ def test_a_none_is_left_out_and_the_message_still_validates_and_decodes() -> Non
 
 
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
-def test_every_channel_of_a_paper_scenario_passes_the_viewer(
-    name: str, tmp_path: Path, viewer_dir: Path
-) -> None:
+def test_every_channel_of_a_paper_scenario_passes_the_viewer(name: str, tmp_path: Path, viewer_dir: Path) -> None:
     scenario = load_scenario(name)
     path = tmp_path / f"{name}.mcap"
     run_scenario(scenario, scenario_params(scenario), out=path, mode="inprocess")
     verdicts = _viewer_check(viewer_dir, path)
     robots = [r.id for r in scenario.robots]
-    expected = {"/world/truth", "/world/map", "/world/tick", "/team/architecture", "/scene",
-                "/scene/arena", "/tf", "/events"} | {
-        f"/robot/{rid}/{kind}" for rid in robots for kind in ("sense", "state", "cmd", "diag")}
+    expected = {
+        "/world/truth",
+        "/world/map",
+        "/world/tick",
+        "/team/architecture",
+        "/scene",
+        "/scene/arena",
+        "/tf",
+        "/events",
+    } | {f"/robot/{rid}/{kind}" for rid in robots for kind in ("sense", "state", "cmd", "diag")}
     assert expected <= set(verdicts), expected - set(verdicts)
 
 
@@ -156,21 +187,59 @@ def test_every_message_type_a_recording_can_hold_passes_the_viewer(tmp_path: Pat
     sense = Sense(tick=0, t_s=0.0, robot=1, x=0.0, y=0.0, phi=0.0, ir_m=[0.5] * 11, target=None)
     messages = [
         (keys.tick(), WorldTick(tick=0, t_s=0.0)),
-        (keys.world_map(), WorldMap(bounds=(-5.0, -5.0, 5.0, 5.0), circles=[(1.0, 1.0, 0.2)],
-                                    polygons=[[(2.0, 2.0), (3.0, 2.0), (2.0, 3.0)]])),
+        (
+            keys.world_map(),
+            WorldMap(
+                bounds=(-5.0, -5.0, 5.0, 5.0),
+                circles=[(1.0, 1.0, 0.2)],
+                polygons=[[(2.0, 2.0), (3.0, 2.0), (2.0, 3.0)]],
+            ),
+        ),
         (keys.state(1), State(tick=0, t_s=0.0, robot=1, x=0.0, y=0.0, phi=0.0, v=0.1)),
-        (keys.diag(0), Diag(tick=0, t_s=0.0, robot=0, regime="leader", leader=None, phi=0.0, v=0.1,
-                            f_obstacles=0.0, f_formation=0.0, phi_dot=0.0, omega=0.0, v_d=0.1,
-                            masked=0, compute_us=1.0, field_total=[0.0] * 36)),
-        (keys.team_command(), TeamCommand(seq=1, tick=2, t_s=0.1, formation="column",
-                                          relations=[Relation(robot=0), Relation(robot=1, leader=0,
-                                                                                 kind="column", d=0.5)],
-                                          target=(3.0, 1.0))),
+        (
+            keys.diag(0),
+            Diag(
+                tick=0,
+                t_s=0.0,
+                robot=0,
+                regime="leader",
+                leader=None,
+                phi=0.0,
+                v=0.1,
+                f_obstacles=0.0,
+                f_formation=0.0,
+                phi_dot=0.0,
+                omega=0.0,
+                v_d=0.1,
+                masked=0,
+                compute_us=1.0,
+                field_total=[0.0] * 36,
+            ),
+        ),
+        (
+            keys.team_command(),
+            TeamCommand(
+                seq=1,
+                tick=2,
+                t_s=0.1,
+                formation="column",
+                relations=[Relation(robot=0), Relation(robot=1, leader=0, kind="column", d=0.5)],
+                target=(3.0, 1.0),
+            ),
+        ),
         (keys.control(), Control(action="end", tick=2)),
         (keys.event(), Event(t_s=0.1, text="agent 2 is gone", level="warning")),
-        (keys.truth(), Truth(tick=0, t_s=0.0, robots=[RobotTruth(id=1, x=0.0, y=0.0, phi=0.0, v=0.0)],
-                             contacts=[Contact(a=1, other="wall", index=0, x=0.0, y=0.0)],
-                             senses=[sense], cmds=[Cmd(tick=0, robot=1, v=0.1, omega=0.0)])),
+        (
+            keys.truth(),
+            Truth(
+                tick=0,
+                t_s=0.0,
+                robots=[RobotTruth(id=1, x=0.0, y=0.0, phi=0.0, v=0.0)],
+                contacts=[Contact(a=1, other="wall", index=0, x=0.0, y=0.0)],
+                senses=[sense],
+                cmds=[Cmd(tick=0, robot=1, v=0.1, omega=0.0)],
+            ),
+        ),
     ]
     covered = {type(m) for _, m in messages} | {Sense, Cmd}
     assert covered == set(MESSAGE_TYPES) - {RunConfig}  # every type a channel can carry
@@ -178,5 +247,15 @@ def test_every_message_type_a_recording_can_hold_passes_the_viewer(tmp_path: Pat
         recorder.on_message(key, encode(message))
     recorder.close()
     verdicts = _viewer_check(viewer_dir, path)
-    assert {"/world/tick", "/world/map", "/robot/1/state", "/robot/0/diag", "/team/command",
-            "/run/control", "/run/event", "/world/truth", "/robot/1/sense", "/robot/1/cmd"} <= set(verdicts)
+    assert {
+        "/world/tick",
+        "/world/map",
+        "/robot/1/state",
+        "/robot/0/diag",
+        "/team/command",
+        "/run/control",
+        "/run/event",
+        "/world/truth",
+        "/robot/1/sense",
+        "/robot/1/cmd",
+    } <= set(verdicts)

@@ -60,8 +60,7 @@ def main() -> int:
     def seen(sample: zenoh.Sample) -> None:
         latest["tick"] = max(latest["tick"], _tick(sample.payload.to_bytes()))
 
-    watchers = [session.declare_subscriber(keys.state("*"), seen),
-                session.declare_subscriber(keys.tick(), seen)]
+    watchers = [session.declare_subscriber(keys.state("*"), seen), session.declare_subscriber(keys.tick(), seen)]
     token = session.liveliness().declare_token(keys.alive("robot", 7))
     queryable = session.declare_queryable(keys.run_config(), lambda q: q.reply(keys.run_config(), b"\xc1"))
     sent = 0
@@ -72,17 +71,23 @@ def main() -> int:
         t = latest["tick"]
         forged: list[tuple[str, bytes]] = [
             (keys.control(), encode(Control(action="end", tick=t))),
-            (keys.team_command(), encode(TeamCommand(seq=10_000 + sent, tick=t, t_s=t * 0.05,
-                                                     target=(-9.0, 9.0)))),
+            (keys.team_command(), encode(TeamCommand(seq=10_000 + sent, tick=t, t_s=t * 0.05, target=(-9.0, 9.0)))),
         ]
         for k in range(t, t + AHEAD):
             forged.append((keys.cmd(1), encode(Cmd(tick=k, robot=1, v=0.3, omega=2.0))))
-            forged.append((keys.state(0), encode(State(tick=k, t_s=k * 0.05, robot=0, x=6.0, y=-6.0,
-                                                       phi=1.0, v=0.3))))
-            forged.append((keys.sense(1), encode(Sense(tick=k, t_s=k * 0.05, robot=1, x=6.0, y=6.0,
-                                                       phi=0.0, ir_m=[0.05] * 11))))
-        for key in (keys.tick(), keys.truth(), keys.state(2), keys.cmd(0), keys.event(),
-                    keys.robot_event(0), keys.sense(0)):
+            forged.append((keys.state(0), encode(State(tick=k, t_s=k * 0.05, robot=0, x=6.0, y=-6.0, phi=1.0, v=0.3))))
+            forged.append(
+                (keys.sense(1), encode(Sense(tick=k, t_s=k * 0.05, robot=1, x=6.0, y=6.0, phi=0.0, ir_m=[0.05] * 11)))
+            )
+        for key in (
+            keys.tick(),
+            keys.truth(),
+            keys.state(2),
+            keys.cmd(0),
+            keys.event(),
+            keys.robot_event(0),
+            keys.sense(0),
+        ):
             forged.append((key, b"\xc1 junk"))
         for key, payload in forged:
             session.put(key, payload)

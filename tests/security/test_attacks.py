@@ -70,18 +70,29 @@ class Attack:
             endpoints += _after(argv, "--connect") + _after(argv, "--listen")
         endpoints = list(dict.fromkeys(endpoints))
         self.endpoints = endpoints
-        kinds: list[tuple[str, list[str]]] = [("outsider-client", ["--mode", "client"]),
-                                              ("outsider-peer", ["--mode", "peer"])]
+        kinds: list[tuple[str, list[str]]] = [
+            ("outsider-client", ["--mode", "client"]),
+            ("outsider-peer", ["--mode", "peer"]),
+        ]
         if self.authority is not None:  # a valid certificate of another role
             cert, key = issue(self.authority, "robot-3")
             identity = write_identity(self.tmp / "stolen-robot-3", self.authority.cert_pem, cert, key)
-            write_private(identity / ACCESS_CONTROL,
-                          json.dumps(access_control(Keys(run), self.robots)).encode())
+            write_private(identity / ACCESS_CONTROL, json.dumps(access_control(Keys(run), self.robots)).encode())
             kinds.append(("robot-3", ["--mode", "peer", "--keys", str(identity)]))
         for name, extra in kinds:
             report = self.tmp / f"{name}.json"
-            argv = [sys.executable, str(ATTACKER), "--run", run, "--seconds", "25", "--report",
-                    str(report), *extra, *[a for e in endpoints for a in ("--connect", e)]]
+            argv = [
+                sys.executable,
+                str(ATTACKER),
+                "--run",
+                run,
+                "--seconds",
+                "25",
+                "--report",
+                str(report),
+                *extra,
+                *[a for e in endpoints for a in ("--connect", e)],
+            ]
             self.attackers.append((name, subprocess.Popen(argv, stderr=subprocess.DEVNULL), report))
 
     def stop(self) -> dict[str, dict[str, object]]:
@@ -96,8 +107,9 @@ class Attack:
         return reports
 
 
-def _run_attacked(tmp: Path, secure: bool, mode: str = "lockstep") -> tuple[
-        Path, dict[str, object] | str, Attack, dict[str, dict[str, object]]]:
+def _run_attacked(
+    tmp: Path, secure: bool, mode: str = "lockstep"
+) -> tuple[Path, dict[str, object] | str, Attack, dict[str, dict[str, object]]]:
     """The recording, the summary (or the supervisor's error), the attack, its reports."""
     scenario = load_scenario(SCENARIO)
     authority = new_authority() if secure else None
@@ -105,9 +117,16 @@ def _run_attacked(tmp: Path, secure: bool, mode: str = "lockstep") -> tuple[
     out = tmp / "attacked.mcap"
     outcome: dict[str, object] | str
     try:
-        outcome = run_distributed(scenario, scenario_params(scenario), mode=mode, out=out,
-                                  announce=attack.announce, secure=secure, authority=authority,
-                                  extra_args={"world": ["--speed", "4"]} if mode == "realtime" else None).summary
+        outcome = run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode=mode,
+            out=out,
+            announce=attack.announce,
+            secure=secure,
+            authority=authority,
+            extra_args={"world": ["--speed", "4"]} if mode == "realtime" else None,
+        ).summary
     except SupervisorError as error:
         outcome = str(error)
     finally:
@@ -116,8 +135,11 @@ def _run_attacked(tmp: Path, secure: bool, mode: str = "lockstep") -> tuple[
 
 
 def _events(path: Path) -> list[str]:
-    return [m.data.decode(errors="replace") for m in iter_messages(path)
-            if isinstance(m, RecordedMessage) and m.topic in ("/run/event", "/events")]
+    return [
+        m.data.decode(errors="replace")
+        for m in iter_messages(path)
+        if isinstance(m, RecordedMessage) and m.topic in ("/run/event", "/events")
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +150,8 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str,
 
 
 def test_the_attackers_change_nothing_in_a_secure_run(
-        tmp_path: Path, reference: tuple[Path, dict[str, object]]) -> None:
+    tmp_path: Path, reference: tuple[Path, dict[str, object]]
+) -> None:
     out, summary, attack, reports = _run_attacked(tmp_path, secure=True)
     assert isinstance(summary, dict), summary
     assert all(e.startswith("tls/") for e in attack.endpoints), attack.endpoints
@@ -177,16 +200,14 @@ def test_no_key_or_certificate_on_any_command_line_or_environment(tmp_path: Path
         assert stat.S_IMODE((Path(directory) / "key.pem").stat().st_mode) == 0o600
         assert stat.S_IMODE(Path(directory).stat().st_mode) == 0o700
 
-    run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "p.mcap",
-                    announce=announce)
+    run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "p.mcap", announce=announce)
     assert len(seen) == len(scenario.robots) + 2 and secrets
     for pid, text in seen.items():
         assert b"-----BEGIN" not in text and b"PRIVATE KEY" not in text, pid
         assert not any(secret in text for secret in secrets), pid
 
 
-def test_the_same_attack_changes_an_insecure_run(
-        tmp_path: Path, reference: tuple[Path, dict[str, object]]) -> None:
+def test_the_same_attack_changes_an_insecure_run(tmp_path: Path, reference: tuple[Path, dict[str, object]]) -> None:
     """The control: without security the forgeries land (the check above can fail)."""
     out, outcome, _, reports = _run_attacked(tmp_path, secure=False)
     assert reports["outsider-peer"]["opened"] and int(reports["outsider-peer"]["links"]) > 0, reports  # type: ignore[call-overload]
@@ -195,4 +216,3 @@ def test_the_same_attack_changes_an_insecure_run(
         return
     recording, expected = read_recording(out), read_recording(reference[0])
     assert recording.truths != expected.truths
-

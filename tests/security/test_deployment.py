@@ -27,8 +27,10 @@ from recording.reader import read_recording
 ROOT = Path(__file__).resolve().parent.parent.parent
 EXAMPLE = ROOT / "deploy" / "examples" / "three-hosts-netns.toml"
 ROBOTS = [0, 1, 2, 3]
-NEEDS_ROOT = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("nft") is None or shutil.which("ip") is None,
-                                reason="needs root, iproute2 and nftables")
+NEEDS_ROOT = pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("nft") is None or shutil.which("ip") is None,
+    reason="needs root, iproute2 and nftables",
+)
 
 
 def _write(tmp: Path, text: str) -> Path:
@@ -67,19 +69,23 @@ def test_a_mixed_file_loads(tmp_path: Path) -> None:
     assert deployment.host_of("agent 2").start == "manual"
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    (('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2]'), "no host runs agent 3"),
-    (('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2, 3, 9]'), "agent 9 is not in the scenario's team"),
-    (('start = "manual"', 'start = "telnet"'), "host 'left'.start: 'telnet' is not a start method"),
-    (('address = "10.0.0.12"', 'address = "left.example"'), "host 'left'.address: 'left.example' is not an IP"),
-    (('address = "10.0.0.12"\n', ''), "host 'left'.address: missing"),
-    (('name = "left"', 'name = "Left Host"'), "host 2.name: 'Left Host' is not a host name"),
-    (('recorder = true', 'recorder = "yes"'), "host 'base'.recorder: 'yes' is not true or false"),
-    (('world = true\n', 'world = true\ncolour = 1\n'), "host 'base'.colour: unknown field"),
-    (('name = "left"', 'name = "base"'), "host 'base': named twice"),
-])
-def test_bad_files_are_refused_with_the_field_and_the_fix(tmp_path: Path, change: tuple[str, str],
-                                                         message: str) -> None:
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("robots = [0, 1, 2, 3]", "robots = [0, 1, 2]"), "no host runs agent 3"),
+        (("robots = [0, 1, 2, 3]", "robots = [0, 1, 2, 3, 9]"), "agent 9 is not in the scenario's team"),
+        (('start = "manual"', 'start = "telnet"'), "host 'left'.start: 'telnet' is not a start method"),
+        (('address = "10.0.0.12"', 'address = "left.example"'), "host 'left'.address: 'left.example' is not an IP"),
+        (('address = "10.0.0.12"\n', ""), "host 'left'.address: missing"),
+        (('name = "left"', 'name = "Left Host"'), "host 2.name: 'Left Host' is not a host name"),
+        (("recorder = true", 'recorder = "yes"'), "host 'base'.recorder: 'yes' is not true or false"),
+        (("world = true\n", "world = true\ncolour = 1\n"), "host 'base'.colour: unknown field"),
+        (('name = "left"', 'name = "base"'), "host 'base': named twice"),
+    ],
+)
+def test_bad_files_are_refused_with_the_field_and_the_fix(
+    tmp_path: Path, change: tuple[str, str], message: str
+) -> None:
     text = GOOD.replace(*change, 1)
     assert text != GOOD
     with pytest.raises(DeploymentError) as error:
@@ -88,15 +94,20 @@ def test_bad_files_are_refused_with_the_field_and_the_fix(tmp_path: Path, change
 
 
 def test_the_world_cannot_be_on_a_manual_host(tmp_path: Path) -> None:
-    text = GOOD.replace('world = true\n', '').replace('robots = [0, 1, 2, 3]', 'robots = [0, 1, 2, 3]\nworld = true')
+    text = GOOD.replace("world = true\n", "").replace("robots = [0, 1, 2, 3]", "robots = [0, 1, 2, 3]\nworld = true")
     with pytest.raises(DeploymentError, match="the world on a manual host"):
         load_deployment(_write(tmp_path, text), ROBOTS)
 
 
 def test_the_command_line_exits_2_naming_the_file(tmp_path: Path) -> None:
     path = _write(tmp_path, GOOD.replace('start = "manual"', 'start = "telnet"'))
-    result = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "fig9-diamond-column", "--deploy",
-                             str(path)], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    result = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "run", "fig9-diamond-column", "--deploy", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert str(path) in result.stderr and "start" in result.stderr
 
@@ -133,14 +144,22 @@ def test_three_hosts_in_namespaces_give_the_in_process_truth(tmp_path: Path) -> 
         if tick > 0 and not namespaces:
             namespaces.update({name: os.readlink(f"/proc/{pid}/ns/net") for name, pid in pids.items()})
 
-    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "d.mcap",
-                             deployment=deployment, announce=announce, progress=progress)
+    result = run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="lockstep",
+        out=tmp_path / "d.mcap",
+        deployment=deployment,
+        announce=announce,
+        progress=progress,
+    )
     reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     recording = read_recording(tmp_path / "d.mcap")
     assert recording.complete and recording.truths == read_recording(tmp_path / "inprocess.mcap").truths
     assert result.summary["phases"] == reference.summary["phases"]
-    by_host = {host.name: {namespaces[p] for p in [*host.processes(), f"router {host.name}"]}
-               for host in deployment.hosts}
+    by_host = {
+        host.name: {namespaces[p] for p in [*host.processes(), f"router {host.name}"]} for host in deployment.hosts
+    }
     assert all(len(spaces) == 1 for spaces in by_host.values()), by_host  # a host is one namespace
     assert len(set.union(*by_host.values())) == 3  # three hosts
     assert os.readlink("/proc/self/ns/net") not in set.union(*by_host.values())
@@ -158,8 +177,15 @@ def test_three_hosts_converge_in_realtime_with_ten_percent_loss(tmp_path: Path) 
     before = _namespaces()
     scenario = load_scenario("fig9-diamond-column")
     deployment = load_deployment(EXAMPLE, [r.id for r in scenario.robots])
-    result = run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "rt.mcap",
-                             deployment=deployment, netns_loss=0.1, extra_args={"world": ["--speed", "2"]})
+    result = run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="realtime",
+        out=tmp_path / "rt.mcap",
+        deployment=deployment,
+        netns_loss=0.1,
+        extra_args={"world": ["--speed", "2"]},
+    )
     assert result.summary["collisions"] == 0
     for phase in result.summary["phases"]:
         assert phase["converged"] and phase["on_time"], phase
@@ -185,6 +211,7 @@ def test_a_hosts_link_cut_for_3_s_loses_its_robots_and_they_rejoin(tmp_path: Pat
     pids: list[int] = []
     cut: dict[str, float] = {}
     with NetworkNamespaces() as bed:
+
         def progress(tick: int, total: int) -> None:
             now = time.monotonic()
             if "at" not in cut and tick * scenario.dt >= 15.0:
@@ -199,12 +226,23 @@ def test_a_hosts_link_cut_for_3_s_loses_its_robots_and_they_rejoin(tmp_path: Pat
             if found:
                 pids.append(int(found.group(1)))
 
-        run_distributed(scenario, scenario_params(scenario), mode="realtime", out=tmp_path / "cut.mcap",
-                        deployment=deployment, testbed=bed, progress=progress, announce=announce,
-                        extra_args={"world": ["--speed", "2"]})
+        run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode="realtime",
+            out=tmp_path / "cut.mcap",
+            deployment=deployment,
+            testbed=bed,
+            progress=progress,
+            announce=announce,
+            extra_args={"world": ["--speed", "2"]},
+        )
     assert "restored" in cut, cut
-    events = [msgspec.json.decode(m.data) for m in iter_messages(tmp_path / "cut.mcap")
-              if isinstance(m, RecordedMessage) and m.topic in ("/run/event", "/robot/2/event")]
+    events = [
+        msgspec.json.decode(m.data)
+        for m in iter_messages(tmp_path / "cut.mcap")
+        if isinstance(m, RecordedMessage) and m.topic in ("/run/event", "/robot/2/event")
+    ]
     texts = [e["text"] for e in events]
     for robot in (0, 1):
         gone = texts.index(f"robot {robot} is gone")
@@ -255,12 +293,21 @@ robots = [0, 1, 2, 3]
             shown.append(text)
             command = text.split("then run\n", 1)[1].split()
             assert command[0] == sys.executable and "--keys" in command
-            started.append(subprocess.Popen(command, cwd=ROOT, stdin=subprocess.DEVNULL,
-                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            started.append(
+                subprocess.Popen(
+                    command, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+                )
+            )
 
     try:
-        result = run_distributed(scenario, scenario_params(scenario), mode="lockstep",
-                                 out=tmp_path / "m.mcap", deployment=deployment, announce=announce)
+        result = run_distributed(
+            scenario,
+            scenario_params(scenario),
+            mode="lockstep",
+            out=tmp_path / "m.mcap",
+            deployment=deployment,
+            announce=announce,
+        )
     finally:
         for process in started:
             if process.poll() is None:
@@ -294,7 +341,8 @@ cp -rp "$1" "$HOME/${2#*:}"
 
 @pytest.mark.multiprocess
 def test_an_ssh_host_gets_its_identities_by_scp_and_its_processes_by_ssh(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Every process on one ssh host (127.0.0.2, this machine through stand-ins for ssh and
     scp): the identities land owner-only under ~/.formations/<run>/, no key is on any command
     line, and lockstep fig9 records the in-process truth."""
@@ -334,8 +382,14 @@ robots = [0, 1, 2, 3]
         if found:
             argvs.append(Path(f"/proc/{found.group(1)}/cmdline").read_bytes().decode().split("\0"))
 
-    result = run_distributed(scenario, scenario_params(scenario), mode="lockstep", out=tmp_path / "s.mcap",
-                             deployment=deployment, announce=announce)
+    result = run_distributed(
+        scenario,
+        scenario_params(scenario),
+        mode="lockstep",
+        out=tmp_path / "s.mcap",
+        deployment=deployment,
+        announce=announce,
+    )
     reference = run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     assert read_recording(tmp_path / "s.mcap").truths == read_recording(tmp_path / "inprocess.mcap").truths
     assert result.summary["phases"] == reference.summary["phases"]

@@ -34,8 +34,9 @@ def _identity(tmp: Path, authority: Authority, role: str, **issue_args: object) 
 def router(tmp_path: Path) -> Iterator[tuple[str, Authority]]:
     authority = new_authority()
     endpoint = free_tcp_endpoint(protocol="tls")
-    bus = ZenohBus(zenoh_config("router", listen=[endpoint],
-                                identity=_identity(tmp_path / "r", authority, "supervisor")))
+    bus = ZenohBus(
+        zenoh_config("router", listen=[endpoint], identity=_identity(tmp_path / "r", authority, "supervisor"))
+    )
     try:
         yield endpoint, authority
     finally:
@@ -92,7 +93,11 @@ def test_identities_are_owner_only(tmp_path: Path) -> None:
         directory = identities.directory(role)
         assert _mode(directory) == 0o700
         assert {p.name: _mode(p) for p in directory.iterdir()} == {
-            "ca.pem": 0o600, "cert.pem": 0o600, "key.pem": 0o600, ACCESS_CONTROL: 0o600}
+            "ca.pem": 0o600,
+            "cert.pem": 0o600,
+            "key.pem": 0o600,
+            ACCESS_CONTROL: 0o600,
+        }
 
 
 def test_a_long_lived_ca_is_saved_owner_only_and_loaded_back(tmp_path: Path) -> None:

@@ -36,8 +36,9 @@ def _world(realtime: bool = False) -> tuple[InProcessBus, Keys, WorldNode]:
     return bus, keys, WorldNode(bus, keys, config, realtime=realtime)
 
 
-def _drive(bus: InProcessBus, keys: Keys, world: WorldNode, robots: list[int], v: float = 0.2,
-           omega: float = 0.0) -> None:
+def _drive(
+    bus: InProcessBus, keys: Keys, world: WorldNode, robots: list[int], v: float = 0.2, omega: float = 0.0
+) -> None:
     for robot in robots:
         bus.publish(keys.cmd(robot), encode(Cmd(tick=world.tick, robot=robot, v=v, omega=omega)))
     bus.pump()
@@ -83,8 +84,7 @@ def test_realtime_holds_the_freshest_command_then_stops() -> None:
 def test_a_dead_robot_gets_no_sense_and_stays_a_body() -> None:
     bus, keys, world = _world()
     senses: list[int] = []
-    bus.subscribe(keys.sense(1).replace("/1/", "/*/"),
-                  lambda key, payload: senses.append(decode(payload, Sense).robot))
+    bus.subscribe(keys.sense(1).replace("/1/", "/*/"), lambda key, payload: senses.append(decode(payload, Sense).robot))
     world.set_alive(1, False)
     world.poses[0] = (0.0, 0.55, np.pi / 2)  # robot 0 right below dead robot 1, facing it
     world.begin_tick()
