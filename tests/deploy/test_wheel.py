@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,8 +22,11 @@ def _run(argv: list[str], cwd: Path, timeout_s: float = 600) -> str:
 
 @pytest.mark.multiprocess
 def test_the_wheel_installs_and_runs_a_scenario_from_another_folder(tmp_path: Path) -> None:
+    source = tmp_path / "source"  # a copy, so that no stale build/ of the checkout goes into the wheel
+    skip = shutil.ignore_patterns(".*", "build", "runs", "test-artifacts", "*.egg-info", "__pycache__", "*.mcap")
+    shutil.copytree(ROOT, source, ignore=skip)
     dist = tmp_path / "dist"
-    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(ROOT), "-w", str(dist)], cwd=tmp_path)
+    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(source), "-w", str(dist)], cwd=tmp_path)
     (wheel,) = dist.glob("attractor_formations-*.whl")
     _run([sys.executable, "-m", "venv", str(tmp_path / "venv")], cwd=tmp_path)
     _run([str(tmp_path / "venv/bin/pip"), "install", "-q", str(wheel)], cwd=tmp_path)
