@@ -221,6 +221,8 @@ def decide(
     masked = 0
     if sensed and p.c1_leader_masking and relation.kind in ("column", "oblique") and obs.leader is not None:
         leader_returns = leader_mask(obs, sensors, p)
+        if p.c10_safety_gap:
+            leader_returns &= obs.ir_m >= p.safety_gap  # C10: a leader this near is an obstruction
         kept = [s for s in sensed if not leader_returns[s]]
         masked, sensed = len(sensed) - len(kept), kept
 
@@ -248,7 +250,7 @@ def decide(
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
-        if cleared is not None and cleared[s]:
+        if cleared is not None and cleared[s] and not (p.c10_safety_gap and d_s < p.safety_gap):
             continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = (
             obstructed
@@ -263,7 +265,8 @@ def decide(
 
     v_d = drive.speed
     if obstructed:
-        v_obs = dyn.obstacle_speed(d_min, p.t2c_obs)
+        d_clear = max(0.0, d_min - p.stop_gap) if p.c10_safety_gap else d_min  # C10
+        v_obs = dyn.obstacle_speed(d_clear, p.t2c_obs)
         v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
         regime = "obstacle"
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)

@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C9 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C10 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ CORRECTIONS = (
     "c7_give_way",
     "c8_teammate_places",
     "c9_line_homing",
+    "c10_safety_gap",
 )
 
 
@@ -70,6 +71,11 @@ class Params:
         True, "C8", "", "column/oblique speed ignores team-mates at their places off its path"
     )
     c9_line_homing: bool = _p(True, "C9", "", "a line follower farther than D from its place heads for the place")
+    c10_safety_gap: bool = _p(
+        True, "C10", "", "no masking hides a return nearer than g_safe; eq. 16 stops g_stop short"
+    )
+    safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer than this are never masked (C1, C8)")
+    stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed (d_min - g_stop) / T_2c,obs stops this far off")
     place_tolerance: float = _p(
         0.05, "epsilon_place", "m", "C8: tolerance of the predicted hit on a team-mate at its place"
     )
@@ -124,7 +130,7 @@ class Params:
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C9 off (the paper as written)."""
+        """The same constants with every correction C1-C10 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:

@@ -564,7 +564,8 @@ def test_decide_obstacle_ahead_regime_c2_when_cap_binds(c2: bool) -> None:
     # column d = 0.5, leader 1.8 m gap ahead: v_formation = clamp(0.2 + 1.3/2, 0, 0.3) = 0.3
     ir = NOTHING.copy()
     ir[FRONT] = 0.3
-    out = _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), Params(c2_obstacle_speed_cap=c2))
+    # C10 off: eq. 16's d_min / T_2c,obs exactly (C10's stop gap is tested below)
+    out = _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), Params(c2_obstacle_speed_cap=c2, c10_safety_gap=False))
     assert out.regime == "obstacle"
     assert out.masked == 0
     assert out.v_d == pytest.approx(0.15)  # min(0.3, 0.3/2) = 0.3/2
@@ -574,10 +575,11 @@ def test_decide_obstacle_speed_is_a_cap_c2() -> None:
     # column d = 1.8 to a slow leader at gap 1.8: v_formation = 0.05 - 0/2 = 0.05
     ir = NOTHING.copy()
     ir[FRONT] = 0.3
-    on = _decide(_obs(ir, lead=FAR_SLOW_LEADER), column(1, 0, 1.8))
+    on = _decide(_obs(ir, lead=FAR_SLOW_LEADER), column(1, 0, 1.8), Params(c10_safety_gap=False))
     assert on.regime == "obstacle"
     assert on.v_d == pytest.approx(0.05)  # min(0.05, 0.15)
-    off = _decide(_obs(ir, lead=FAR_SLOW_LEADER), column(1, 0, 1.8), Params(c2_obstacle_speed_cap=False))
+    literal_eq16 = Params(c2_obstacle_speed_cap=False, c10_safety_gap=False)
+    off = _decide(_obs(ir, lead=FAR_SLOW_LEADER), column(1, 0, 1.8), literal_eq16)
     assert off.regime == "obstacle"
     assert off.v_d == pytest.approx(0.15)  # literal eq. 16: 0.3/2, larger than v_formation 0.05
     assert off.v_d > on.v_d
@@ -587,7 +589,8 @@ def test_decide_literal_eq16_speeds_up_toward_obstacle() -> None:
     ir = NOTHING.copy()
     ir[FRONT] = 0.6
     # sigma = atan(tan(pi/20) + 0.1/0.7) = 0.293 > |zeta| = 0: obstacle regime
-    off = _decide(_obs(ir, lead=FAR_SLOW_LEADER, v=0.05), column(1, 0, 1.8), Params(c2_obstacle_speed_cap=False))
+    literal_eq16 = Params(c2_obstacle_speed_cap=False, c10_safety_gap=False)
+    off = _decide(_obs(ir, lead=FAR_SLOW_LEADER, v=0.05), column(1, 0, 1.8), literal_eq16)
     assert off.regime == "obstacle"
     assert off.v_d == pytest.approx(0.3)  # 0.6/2: faster than the 0.05 the formation wants
     assert off.v_next > 0.05  # accelerates toward the obstacle: 0.05 + 0.05*2*(0.3-0.05)
@@ -595,6 +598,27 @@ def test_decide_literal_eq16_speeds_up_toward_obstacle() -> None:
     on = _decide(_obs(ir, lead=FAR_SLOW_LEADER, v=0.05), column(1, 0, 1.8))
     assert on.v_d == pytest.approx(0.05)
     assert on.v_next == pytest.approx(0.05)
+
+
+def test_c10_eq16_stops_g_stop_short_of_an_obstruction() -> None:
+    ir = NOTHING.copy()
+    ir[FRONT] = 0.3
+    p = Params()
+    out = _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), p)
+    assert out.regime == "obstacle"
+    assert out.v_d == pytest.approx((0.3 - p.stop_gap) / p.t2c_obs)
+    ir[FRONT] = p.stop_gap * 0.5  # nearer than g_stop: stand
+    assert _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), p).v_d == 0.0
+    assert _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), Params(c10_safety_gap=False)).v_d > 0.0
+
+
+def test_c10_a_leader_nearer_than_g_safe_is_not_masked() -> None:
+    near = LeaderState(x=0.2 + 0.03, y=0.0, phi=0.0, v=0.2, radius=R)  # 0.03 m ahead, inside g_safe
+    ir = np.minimum(predicted_disc_readings(0.0, 0.0, 0.0, R, SENSORS.offsets, near.x, near.y, R), 0.8)
+    on = _decide(_obs(ir, lead=near), column(1, 0, 0.5), Params())
+    off = _decide(_obs(ir, lead=near), column(1, 0, 0.5), Params(c10_safety_gap=False))
+    assert off.masked > 0 and off.regime == "formation"  # C1 alone hides the leader it is about to hit
+    assert on.masked < off.masked and on.regime == "obstacle" and on.v_d == 0.0
 
 
 def _leader_ahead_readings() -> tuple[LeaderState, np.ndarray]:

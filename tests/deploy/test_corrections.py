@@ -1,4 +1,4 @@
-"""Corrections C1-C9 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C10 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -189,3 +189,13 @@ def test_paper_literal_fails_every_paper_scenario_somewhere() -> None:
     for name in ("fig9-diamond-column", "fig6-line", "fig12-hexagon"):
         literal = run_case(name, paper_literal=True)
         assert not literal.summary["converged"], name
+
+
+def test_c10_safety_gap() -> None:
+    without = run_case("c10-star-b-contact", c10_safety_gap=False)
+    assert without.summary["collisions"] > 0  # robot 2 touches its leader, robot 3
+    assert without.summary["min_separation_m"] == 0.0
+    corrected = run_case("c10-star-b-contact")
+    assert corrected.summary["collisions"] == 0
+    assert corrected.summary["min_separation_m"] > 0.03
+    assert corrected.summary["converged"], corrected.summary["phases"]
