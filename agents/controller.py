@@ -221,8 +221,8 @@ def decide(
     masked = 0
     if sensed and p.c1_leader_masking and relation.kind in ("column", "oblique") and obs.leader is not None:
         leader_returns = leader_mask(obs, sensors, p)
-        if p.c10_safety_gap:
-            leader_returns &= obs.ir_m >= p.safety_gap  # C10: a leader this near is an obstruction
+        if p.c10_safety_gap:  # C10: a leader within g_safe plus the stopping distance is an obstruction
+            leader_returns &= obs.ir_m >= dyn.unmasked_gap(obs.v, p.safety_gap, p.c_v)
         kept = [s for s in sensed if not leader_returns[s]]
         masked, sensed = len(sensed) - len(kept), kept
 
@@ -244,13 +244,14 @@ def decide(
         if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
         else None
     )
+    near = dyn.unmasked_gap(obs.v, p.safety_gap, p.c_v)
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
         lambda_s = dyn.obstacle_strength(d_s, p.beta_1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
         f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
-        if cleared is not None and cleared[s] and not (p.c10_safety_gap and d_s < p.safety_gap):
+        if cleared is not None and cleared[s] and not (p.c10_safety_gap and d_s < near):
             continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = (
             obstructed
@@ -265,8 +266,9 @@ def decide(
 
     v_d = drive.speed
     if obstructed:
-        d_clear = max(0.0, d_min - p.stop_gap) if p.c10_safety_gap else d_min  # C10
-        v_obs = dyn.obstacle_speed(d_clear, p.t2c_obs)
+        v_obs = dyn.obstacle_speed(d_min, p.t2c_obs)
+        if p.c10_safety_gap:
+            v_obs *= dyn.safety_ramp(d_min, p.stop_gap, p.safety_gap)
         v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
         regime = "obstacle"
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)

@@ -248,6 +248,18 @@ def obstacle_speed(d_min: float, t2c_obs: float) -> float:
     return d_min / t2c_obs
 
 
+def unmasked_gap(v: float, g_safe: float, c_v: float) -> float:
+    """Correction C10: the gap within which no return is masked, g_safe plus the distance
+    max(v, 0) / c_v that eq. 15's first-order speed needs to come to a stop."""
+    return g_safe + max(v, 0.0) / c_v
+
+
+def safety_ramp(d_min: float, g_stop: float, g_safe: float) -> float:
+    """Correction C10's factor on eq. 16: 1 beyond g_safe, falling linearly to 0 at g_stop,
+    so that a robot stands g_stop off an obstruction instead of creeping into it."""
+    return clamp((d_min - g_stop) / (g_safe - g_stop), 0.0, 1.0)
+
+
 def column_speed(v_j: float, d_i: float, d_desired: float, t2c: float, continuous: bool = True) -> float:
     """v_d for column and oblique followers (eq. 17).
 

@@ -72,10 +72,10 @@ class Params:
     )
     c9_line_homing: bool = _p(True, "C9", "", "a line follower farther than D from its place heads for the place")
     c10_safety_gap: bool = _p(
-        True, "C10", "", "no masking hides a return nearer than g_safe; eq. 16 stops g_stop short"
+        True, "C10", "", "no masking hides a return nearer than g_safe; eq. 16 slows to 0 at g_stop"
     )
-    safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer than this are never masked (C1, C8)")
-    stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed (d_min - g_stop) / T_2c,obs stops this far off")
+    safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
+    stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(
         0.05, "epsilon_place", "m", "C8: tolerance of the predicted hit on a team-mate at its place"
     )

@@ -600,16 +600,29 @@ def test_decide_literal_eq16_speeds_up_toward_obstacle() -> None:
     assert on.v_next == pytest.approx(0.05)
 
 
-def test_c10_eq16_stops_g_stop_short_of_an_obstruction() -> None:
-    ir = NOTHING.copy()
-    ir[FRONT] = 0.3
+def test_c10_eq16_slows_to_a_stop_between_g_safe_and_g_stop() -> None:
     p = Params()
-    out = _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), p)
-    assert out.regime == "obstacle"
-    assert out.v_d == pytest.approx((0.3 - p.stop_gap) / p.t2c_obs)
-    ir[FRONT] = p.stop_gap * 0.5  # nearer than g_stop: stand
-    assert _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), p).v_d == 0.0
-    assert _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), Params(c10_safety_gap=False)).v_d > 0.0
+    ir = NOTHING.copy()
+
+    def v_d(gap: float, params: Params = p) -> float:
+        ir[FRONT] = gap
+        out = _decide(_obs(ir, lead=FAR_LEADER), column(1, 0, 0.5), params)
+        assert out.regime == "obstacle"
+        return out.v_d
+
+    assert v_d(0.3) == pytest.approx(0.3 / p.t2c_obs)  # beyond g_safe: eq. 16 unchanged
+    middle = (p.safety_gap + p.stop_gap) / 2
+    assert v_d(middle) == pytest.approx(middle / p.t2c_obs * 0.5)
+    assert v_d(p.stop_gap * 0.5) == 0.0  # nearer than g_stop: stand
+    assert v_d(p.stop_gap * 0.5, Params(c10_safety_gap=False)) > 0.0  # eq. 16 creeps on
+
+
+def test_c10_the_unmasked_gap_grows_with_the_stopping_distance() -> None:
+    from agents.dynamics import unmasked_gap
+
+    assert unmasked_gap(0.0, 0.05, 2.0) == 0.05
+    assert unmasked_gap(0.2, 0.05, 2.0) == pytest.approx(0.15)  # 0.05 + v / c_v
+    assert unmasked_gap(-0.1, 0.05, 2.0) == 0.05
 
 
 def test_c10_a_leader_nearer_than_g_safe_is_not_masked() -> None:

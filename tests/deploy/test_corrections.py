@@ -197,5 +197,5 @@ def test_c10_safety_gap() -> None:
     assert without.summary["min_separation_m"] == 0.0
     corrected = run_case("c10-star-b-contact")
     assert corrected.summary["collisions"] == 0
-    assert corrected.summary["min_separation_m"] > 0.03
+    assert corrected.summary["min_separation_m"] > 0.05
     assert corrected.summary["converged"], corrected.summary["phases"]
