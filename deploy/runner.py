@@ -29,6 +29,7 @@ from protocol.bus import InProcessBus
 from protocol.keys import Keys
 from recording.paths import claim
 from recording.recorder import Recorder
+from recording.truth_log import TruthLog
 
 RUNS_DIR = Path("runs")
 
@@ -88,6 +89,8 @@ def signals_between_ticks() -> Iterator[Callable[[], None]]:
 class RunResult:
     summary: dict[str, Any]
     out: Path | None
+    truth: TruthLog | None = None
+    """An in-process run's truth stream (the arrays of a run measured without a recording)."""
 
 
 def run_metadata(scenario: Scenario, mode: str, paper_literal: bool) -> dict[str, str]:
@@ -159,7 +162,7 @@ def run_scenario(
     )
     if out is not None:
         summary["out"] = str(out)
-    return RunResult(summary, out)
+    return RunResult(summary, out, truth)
 
 
 def progress_printer(scenario: Scenario, quiet: bool) -> Callable[[int, int], None]:

@@ -95,6 +95,8 @@ class Scenario:
     """The file's [params] and the --set overrides (``dt`` is the scenario's own field)."""
     faults: tuple[FaultRule, ...] = ()
     process_faults: tuple[ProcessFault, ...] = ()
+    overrides: tuple[Override, ...] = ()
+    """The overrides this scenario was validated with, over ``text`` (``with_`` adds to them)."""
 
     @property
     def ticks(self) -> int:
@@ -102,6 +104,12 @@ class Scenario:
 
     def tick_of(self, t_s: float) -> int:
         return int(round(t_s / self.dt))
+
+    def with_(self, **changes: Any) -> Scenario:
+        """This scenario changed in code, validated as the file is (deploy/scenario_edit.py)."""
+        from deploy.scenario_edit import edit
+
+        return edit(self, **changes)
 
 
 class _Where:
@@ -231,9 +239,18 @@ def _apply(data: dict[str, Any], overrides: Sequence[Override]) -> list[Override
                 placed.append(Override(f"{section}[{len(tables)}]", o.value, o.origin))
                 tables.append(o.value)
             continue
-        table = data.setdefault(section, {})
+        indexed = re.fullmatch(r"(\w+)\[(\d+)\]", section)  # a field of one table of an array
+        if indexed is not None:
+            tables = data.get(indexed.group(1))
+            index = int(indexed.group(2))
+            table = tables[index] if isinstance(tables, list) and index < len(tables) else None
+        else:
+            table = data.setdefault(section, {})
         if isinstance(table, dict):
-            table[key] = o.value
+            if o.value is None:  # None removes the field (TOML has no null)
+                table.pop(key, None)
+            else:
+                table[key] = o.value
             placed.append(o)
     return placed
 
@@ -284,6 +301,7 @@ def parse_scenario(text: str, path: Path | None = None, overrides: Sequence[Over
         sensors=sensors,
         phases=phases,
         params=params,
+        overrides=tuple(overrides),
     )
 
 

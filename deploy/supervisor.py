@@ -24,6 +24,9 @@ from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+import msgspec
 
 from agents.params import Params
 from deploy.deployment import Deployment
@@ -37,10 +40,13 @@ from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
 from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, Event, WorldTick
+from protocol.messages import Control, Event, TeamCommand, WorldTick
 from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
+
+if TYPE_CHECKING:
+    from deploy.live_actions import LiveAction
 
 PR_SET_PDEATHSIG = 1
 START_TIMEOUT_S = 60.0
@@ -128,9 +134,14 @@ class Supervisor:
         secure: bool = True,
         authority: Authority | None = None,
         deployment: Deployment | None = None,
+        driven: bool = False,
     ) -> None:
+        self.driven = driven
         self.topology = resolve_topology(
-            topology, len(scenario.robots), testbed is not None or deployment is not None, bool(scenario.process_faults)
+            topology,
+            len(scenario.robots),
+            testbed is not None or deployment is not None,
+            bool(scenario.process_faults) or driven,
         )
         self.placement = Placement(deployment, testbed, deployment.address) if deployment else None
         if self.placement is not None and not secure:
@@ -142,6 +153,8 @@ class Supervisor:
         self.config = run_config(
             scenario, self.run, params, {**run_metadata(scenario, mode, paper_literal), "topology": self.topology}
         )
+        if driven and mode == "lockstep":  # the world holds before every tick: the script steps it
+            self.config = msgspec.structs.replace(self.config, hold_ticks=list(range(scenario.ticks + 1)))
         self._logs = tempfile.TemporaryDirectory(prefix="formations-")  # owner-only (mkdtemp)
         self.identities: RunIdentities | None = None
         if secure:
@@ -199,6 +212,14 @@ class Supervisor:
         self._holding: int | None = None  # the tick the world holds before (lockstep)
         self.ended: float | None = None  # perf_counter when the world announced the end
         self._appearances: dict[str, int] = {}
+        self.actions: list[LiveAction] = []
+        """Live actions to apply, in order (deploy/live_actions.py), at the next hold (lockstep)
+        or at once (realtime)."""
+        self.go_before = 0 if driven and mode == "lockstep" else None
+        """Driven lockstep: the world may run the ticks before this one (None: every tick)."""
+        self.finished = False  # the world has exited
+        self.commands = len(schedule(scenario))  # the team commands sent so far (their seq)
+        self._live_commands: list[TeamCommand] = []
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         name = key[len(self.keys.alive("")) :].strip("/")
@@ -363,6 +384,16 @@ class Supervisor:
     def _agent(self, robot: int) -> Child | None:
         return next((c for c in reversed(self.children) if c.name == f"agent {robot}"), None)
 
+    def process_fault(self, fault: ProcessFault) -> None:
+        """Apply a process fault now (a scheduled one when due, a live one at once)."""
+        self._process_fault(fault)
+
+    def team_command(self, command: TeamCommand) -> None:
+        """Send a team command (a live switch or target move); it counts in the seq numbering."""
+        self.commands = max(self.commands, command.seq)
+        self._live_commands.append(command)
+        self.bus.publish(self.keys.team_command(), encode(command))
+
     def _process_fault(self, fault: ProcessFault) -> None:
         child = self._agent(fault.robot)
         if child is None:
@@ -397,6 +428,26 @@ class Supervisor:
                     START_TIMEOUT_S,
                 )
 
+    def _may_go(self, holding: int) -> bool:
+        return self.go_before is None or holding < self.go_before
+
+    def _apply_actions(self, holding: int | None) -> None:
+        """Apply the queued live actions at this hold (lockstep) or now (realtime)."""
+        if self.mode == "lockstep" and holding is None:
+            return
+        with self.bus.lock:
+            actions, self.actions = self.actions, []
+        for action in actions:
+            action.apply(self)
+
+    def _idle(self) -> bool:
+        """Nothing for the loop to do until a callback or the script wakes it."""
+        if self._changes:
+            return False
+        if self.actions and (self.mode != "lockstep" or self._holding is not None):
+            return False
+        return self._holding is None or not self._may_go(self._holding)
+
     def _on_liveliness_change(self, name: str, alive: bool) -> None:
         if name.startswith("robot/") and self.started and self.tick < self.scenario.ticks:
             self.event(f"{name.replace('/', ' ')} {'appeared' if alive else 'is gone'}", "info" if alive else "warning")
@@ -413,24 +464,28 @@ class Supervisor:
                 self.tick = holding  # the faults' events are stamped with the exact tick
             while faults and self._due(faults[0]):
                 self._process_fault(faults.pop(0))
+            self._apply_actions(holding)
             with self.bus.lock:
                 changes, self._changes = self._changes, []
             for name, alive in changes:
                 self._on_liveliness_change(name, alive)
                 if alive and self._resend_schedule and name.startswith("robot/"):
-                    for command in schedule(self.scenario):  # a rejoining agent needs them
+                    for command in [*schedule(self.scenario), *self._live_commands]:  # a rejoining agent needs them
                         self.bus.publish(self.keys.team_command(), encode(command))
                     self._resend_schedule = False
-            if holding is not None and not self._resend_schedule:
+            if holding is not None and not self._resend_schedule and self._may_go(holding):
                 self._holding = None
                 self.bus.publish(self.keys.control(), encode(Control(action="go", tick=holding)))
             if progress is not None and time.monotonic() - last_shown > 0.5:
                 progress(self.tick, self.scenario.ticks)
                 last_shown = time.monotonic()
-            with self.changed:  # woken early by a hold or a liveliness change
-                if self._holding is None and not self._changes:
+            with self.changed:  # woken early by a hold, a liveliness change or a live action
+                if self._idle():
                     self.changed.wait(0.05)
         self.started = False  # the run is over: processes leaving now is no news
+        with self.changed:
+            self.finished = True
+            self.changed.notify_all()
         self._check_children()
         try:
             recorder.process.wait(timeout=15)

@@ -59,17 +59,33 @@ def parser() -> argparse.ArgumentParser:
         metavar="X",
         help="realtime: sim seconds per wall second (default 1: 1/dt ticks a second)",
     )
+    p.add_argument(
+        "--hold-timeout",
+        type=float,
+        default=HOLD_TIMEOUT_S,
+        metavar="S",
+        help=f"lockstep: longest wait for the supervisor's go at a hold (default {HOLD_TIMEOUT_S:.0f} s; "
+        "inf: wait for it, as a run driven from a script does)",
+    )
     add_transport_arguments(p)
     return p
 
 
 class WorldProcess:
     def __init__(
-        self, bus: ZenohBus, keys: Keys, config: RunConfig, mode: str, tick_timeout: float, speed: float = 1.0
+        self,
+        bus: ZenohBus,
+        keys: Keys,
+        config: RunConfig,
+        mode: str,
+        tick_timeout: float,
+        speed: float = 1.0,
+        hold_timeout_s: float = HOLD_TIMEOUT_S,
     ) -> None:
         if not speed > 0:
             raise ValueError(f"--speed must be > 0, got {speed}")
         self.speed = speed
+        self.hold_timeout_s = None if math.isinf(hold_timeout_s) else hold_timeout_s
         self.bus, self.keys, self.config = bus, keys, config
         self.realtime = mode == "realtime"
         self.world = WorldNode(bus, keys, config, realtime=self.realtime)
@@ -105,8 +121,8 @@ class WorldProcess:
         """Lockstep: wait before ``tick`` until the supervisor has applied its process faults."""
         self.bus.publish(self.keys.control(), encode(Control(action="hold", tick=tick)))
         with self.go:
-            if not self.go.wait_for(lambda: tick in self.released, timeout=HOLD_TIMEOUT_S):
-                log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick, HOLD_TIMEOUT_S)
+            if not self.go.wait_for(lambda: tick in self.released, timeout=self.hold_timeout_s):
+                log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick, self.hold_timeout_s)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         try:
@@ -193,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     bus = ZenohBus(config_from_args(args))
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
-        process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout, args.speed)
+        process = WorldProcess(bus, keys, config, args.mode, args.tick_timeout, args.speed, args.hold_timeout)
         bus.go_live(keys.alive("world"), mesh_peers(args, len(config.robots)))
         while not process.started.wait(0.5):
             pass

@@ -1,0 +1,158 @@
+"""The actions a script (or ``formations ctl``) applies to a running team, as the schedule's messages.
+
+A formation switch and a target move are the team commands a scenario's phases send
+(protocol.messages.TeamCommand), effective on the tick after the one the world holds at;
+kill, freeze, resume and restart are the process faults of its [[process_fault]] tables,
+applied while the world holds before a tick (lockstep) or at once (realtime).  So a live
+action and the same action written into the scenario file are the same message on the same
+tick, and are logged to /events and recorded alike.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from agents.formations import CATALOGUE, validate_team
+from deploy.scenario import PROCESS_ACTIONS, ProcessFault, ScenarioError
+from protocol.messages import Relation, TeamCommand
+
+if TYPE_CHECKING:
+    from deploy.supervisor import Supervisor
+
+DEFAULT_GAP_M = 0.5
+"""A switch's gap d between bodies when none is given: a [[phase]] table's default."""
+
+
+@dataclass
+class LiveAction:
+    """One action, applied by the supervisor's loop; ``done`` is set once it is (or failed)."""
+
+    done: threading.Event = field(default_factory=threading.Event, init=False)
+    t_s: float | None = field(default=None, init=False)
+    """The sim time it takes effect at."""
+    error: str | None = field(default=None, init=False)
+
+    def apply(self, supervisor: Supervisor) -> None:
+        try:
+            self.t_s = self.perform(supervisor)
+        except Exception as error:  # noqa: BLE001 - reported to the script that asked
+            self.error = str(error)
+        finally:
+            self.done.set()
+
+    def perform(self, supervisor: Supervisor) -> float:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        raise NotImplementedError
+
+
+def _now_tick(supervisor: Supervisor) -> int:
+    return supervisor.tick
+
+
+@dataclass
+class Switch(LiveAction):
+    """A formation switch from the next tick on: the relations a [[phase]] table would give."""
+
+    formation: str = "line"
+    relations: tuple[Relation, ...] = ()
+
+    def perform(self, supervisor: Supervisor) -> float:
+        tick = _now_tick(supervisor) + 1
+        t_s = tick * supervisor.config.dt
+        seq = supervisor.commands + 1
+        supervisor.event(f"live: switch to {self.formation} at t = {t_s:g} s (team command {seq})")
+        supervisor.team_command(
+            TeamCommand(seq=seq, tick=tick, t_s=t_s, formation=self.formation, relations=list(self.relations))
+        )
+        return t_s
+
+    def describe(self) -> str:
+        return f"switch to {self.formation}"
+
+
+@dataclass
+class MoveTarget(LiveAction):
+    """The team's target moved, from the next tick on."""
+
+    x: float = 0.0
+    y: float = 0.0
+
+    def perform(self, supervisor: Supervisor) -> float:
+        xmin, ymin, xmax, ymax = supervisor.config.world.bounds
+        if not (xmin <= self.x <= xmax and ymin <= self.y <= ymax):
+            raise ScenarioError(
+                f"move_target: ({self.x:g}, {self.y:g}) is outside the arena {list(supervisor.config.world.bounds)}"
+            )
+        tick = _now_tick(supervisor) + 1
+        t_s = tick * supervisor.config.dt
+        seq = supervisor.commands + 1
+        supervisor.event(f"live: target to ({self.x:g}, {self.y:g}) at t = {t_s:g} s (team command {seq})")
+        supervisor.team_command(TeamCommand(seq=seq, tick=tick, t_s=t_s, target=(self.x, self.y)))
+        return t_s
+
+    def describe(self) -> str:
+        return f"move the target to ({self.x:g}, {self.y:g})"
+
+
+@dataclass
+class ProcessAction(LiveAction):
+    """kill, freeze, resume or restart a robot's process, as a [[process_fault]] would."""
+
+    robot: int = 0
+    action: str = "kill"
+
+    def perform(self, supervisor: Supervisor) -> float:
+        if self.action not in PROCESS_ACTIONS:
+            raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
+        if supervisor._agent(self.robot) is None:
+            raise ScenarioError(f"no robot {self.robot} in this run")
+        t_s = _now_tick(supervisor) * supervisor.config.dt
+        supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")
+        supervisor.process_fault(ProcessFault(self.robot, t_s, self.action))
+        return t_s
+
+    def describe(self) -> str:
+        return f"{self.action} robot {self.robot}"
+
+
+def formation_relations(
+    formation: str,
+    team: Sequence[int],
+    radius: float,
+    d: float = DEFAULT_GAP_M,
+    **shape: Any,
+) -> tuple[Relation, ...]:
+    """The catalogue's ``formation`` over the robots ``team`` (in that order: the first leads),
+    as a [[phase]] table's ``formation`` gives it for a team of that size; ScenarioError if the
+    formation is unknown or its shape is not one."""
+    if formation not in CATALOGUE:
+        raise ScenarioError(f"unknown formation {formation!r}: one of {', '.join(sorted(CATALOGUE))}")
+    ids = list(team)
+    if len(set(ids)) != len(ids) or not ids:
+        raise ScenarioError(f"switch: the robots must be distinct and at least one, got {ids}")
+    try:
+        relations = CATALOGUE[formation](len(ids), d, radius, **shape)
+        validate_team(relations, {i: radius for i in range(len(ids))})
+    except (TypeError, ValueError) as error:
+        raise ScenarioError(f"switch to {formation}: {error}") from None
+    return tuple(
+        sorted(
+            (
+                Relation(
+                    robot=ids[r.robot],
+                    leader=None if r.leader is None else ids[r.leader],
+                    kind=r.kind,
+                    d=r.d,
+                    theta=r.theta,
+                    side=r.side,
+                )
+                for r in relations
+            ),
+            key=lambda r: r.robot,
+        )
+    )
