@@ -63,7 +63,7 @@ class Switch(LiveAction):
 
     def perform(self, supervisor: Supervisor) -> float:
         tick = _now_tick(supervisor) + 1
-        t_s = tick * supervisor.config.dt
+        t_s = round(tick * supervisor.config.dt, 9)
         seq = supervisor.commands + 1
         supervisor.event(f"live: switch to {self.formation} at t = {t_s:g} s (team command {seq})")
         supervisor.team_command(
@@ -89,7 +89,7 @@ class MoveTarget(LiveAction):
                 f"move_target: ({self.x:g}, {self.y:g}) is outside the arena {list(supervisor.config.world.bounds)}"
             )
         tick = _now_tick(supervisor) + 1
-        t_s = tick * supervisor.config.dt
+        t_s = round(tick * supervisor.config.dt, 9)
         seq = supervisor.commands + 1
         supervisor.event(f"live: target to ({self.x:g}, {self.y:g}) at t = {t_s:g} s (team command {seq})")
         supervisor.team_command(TeamCommand(seq=seq, tick=tick, t_s=t_s, target=(self.x, self.y)))
@@ -111,7 +111,7 @@ class ProcessAction(LiveAction):
             raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
         if supervisor._agent(self.robot) is None:
             raise ScenarioError(f"no robot {self.robot} in this run")
-        t_s = _now_tick(supervisor) * supervisor.config.dt
+        t_s = round(_now_tick(supervisor) * supervisor.config.dt, 9)
         supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")
         supervisor.process_fault(ProcessFault(self.robot, t_s, self.action))
         return t_s

@@ -233,6 +233,10 @@ def _apply(data: dict[str, Any], overrides: Sequence[Override]) -> list[Override
     placed = []
     for o in overrides:
         section, _, key = o.field.partition(".")
+        if section.endswith("[]"):  # a whole array of tables, replaced
+            data[section[:-2]] = list(o.value)
+            placed.append(Override(section[:-2], o.value, o.origin))
+            continue
         if not key:  # an added table of an array ([[fault]])
             tables = data.setdefault(section, [])
             if isinstance(tables, list):

@@ -23,8 +23,11 @@ SCALARS = {
 }
 """Keyword -> the field it sets."""
 
-TABLES = {"phases": "phase", "faults": "fault", "process_faults": "process_fault"}
+TABLES = {"faults": "fault", "process_faults": "process_fault"}
 """Keyword -> the array of tables it adds to."""
+
+SHAPE = ("relations", "side", "theta_deg", "order")
+"""A [[phase]] table's fields that belong to its formation (``formation=`` clears them)."""
 
 
 def _origin(keyword: str) -> str:
@@ -34,11 +37,15 @@ def _origin(keyword: str) -> str:
 def _overrides(keyword: str, value: Any) -> list[Override]:
     if keyword in SCALARS:
         return [Override(SCALARS[keyword], value, _origin(keyword))]
-    if keyword == "formation":  # the first phase's formation, by name (its relations go)
+    if keyword == "formation":  # the first phase's formation, by name (its shape's fields go)
         return [
-            Override("phase[0].relations", None, _origin(keyword)),
+            *(Override(f"phase[0].{name}", None, _origin(keyword)) for name in SHAPE),
             Override("phase[0].formation", value, _origin(keyword)),
         ]
+    if keyword == "phases":  # every [[phase]] table, replaced
+        if isinstance(value, Mapping) or not isinstance(value, Sequence):
+            raise ScenarioError(f"{_origin(keyword)}: give a list of [[phase]] tables (dicts), got {value!r}")
+        return [Override("phase[]", [dict(table) for table in value], _origin(keyword))]
     if keyword == "start_formation":
         return [
             Override("team.start", None, _origin(keyword)),
@@ -52,12 +59,14 @@ def _overrides(keyword: str, value: Any) -> list[Override]:
         if isinstance(value, Mapping) or not isinstance(value, Sequence):
             raise ScenarioError(f"{_origin(keyword)}: give a list of tables (dicts), got {value!r}")
         return [Override(TABLES[keyword], dict(table), _origin(keyword)) for table in value]
-    known = sorted([*SCALARS, *TABLES, "formation", "start_formation", "params"])
+    known = sorted([*SCALARS, *TABLES, "formation", "phases", "start_formation", "params"])
     raise ScenarioError(f"with_({keyword}=...): unknown change; known: {', '.join(known)}")
 
 
 def edit(scenario: Scenario, **changes: Any) -> Scenario:
-    """``scenario`` with ``changes`` (keywords of SCALARS and TABLES, ``formation``,
-    ``start_formation``, ``params``), validated as its file would be."""
+    """``scenario`` with ``changes``, validated as its file would be: the keywords of SCALARS;
+    ``formation`` (the first phase's, by catalogue name); ``phases`` (every [[phase]] table,
+    replaced); ``faults`` and ``process_faults`` (tables added to the file's);
+    ``start_formation``; ``params`` (a mapping of parameter names to values)."""
     added = [o for keyword, value in changes.items() for o in _overrides(keyword, value)]
     return parse_scenario(scenario.text, scenario.path, [*scenario.overrides, *added])

@@ -220,6 +220,7 @@ class Supervisor:
         self.finished = False  # the world has exited
         self.commands = len(schedule(scenario))  # the team commands sent so far (their seq)
         self._live_commands: list[TeamCommand] = []
+        self._gone: list[int] = []  # robots killed at this hold (the go tells the world)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         name = key[len(self.keys.alive("")) :].strip("/")
@@ -403,6 +404,8 @@ class Supervisor:
             child.process.wait()
             self.killed.add(child.process.pid)
             self.event(f"killed agent {fault.robot} (pid {child.process.pid}, SIGKILL)", "warning")
+            if self.mode == "lockstep":
+                self._gone.append(fault.robot)
         elif fault.action == "freeze" and child.process.poll() is None:
             child.process.send_signal(signal.SIGSTOP)
             self.event(f"froze agent {fault.robot} (pid {child.process.pid}, SIGSTOP)", "warning")
@@ -475,7 +478,8 @@ class Supervisor:
                     self._resend_schedule = False
             if holding is not None and not self._resend_schedule and self._may_go(holding):
                 self._holding = None
-                self.bus.publish(self.keys.control(), encode(Control(action="go", tick=holding)))
+                gone, self._gone = self._gone, []
+                self.bus.publish(self.keys.control(), encode(Control(action="go", tick=holding, gone=gone)))
             if progress is not None and time.monotonic() - last_shown > 0.5:
                 progress(self.tick, self.scenario.ticks)
                 last_shown = time.monotonic()

@@ -293,6 +293,9 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     clock_hz: NonNegative = 0.0
     """At the end: ticks per wall second the world kept, from tick 1 (realtime: from the end of
     its lockstep warm-up) to its last; 0 when the run is too short."""
+    gone: list[RobotId] = []
+    """At a go: the robots the supervisor killed at this hold. The world marks them dead before
+    the tick, as their liveliness tokens' end may reach it before the go or after."""
 
 
 AnyMessage = WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control | Event

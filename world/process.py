@@ -114,6 +114,9 @@ class WorldProcess:
         if control.action == "start":
             self.started.set()
         elif control.action == "go":
+            for robot in control.gone:
+                if robot in self.world.index:
+                    self.world.set_alive(robot, False)
             self.released.add(control.tick)
             self.go.notify_all()
 

@@ -1,0 +1,89 @@
+"""A run driven from the API (deploy/live.py): lockstep actions equal the scheduled ones, bit for bit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import formations
+from recording.reader import read_recording
+from tests.deploy.test_faults import _events
+
+COLUMN = [{"at_s": 0, "formation": "column", "converge_within_s": 30}]
+
+
+def _column(duration_s: float = 8.0) -> formations.Scenario:
+    return formations.load("fig9-diamond-column", duration_s=duration_s, start_formation="column", phases=COLUMN)
+
+
+@pytest.mark.multiprocess
+def test_a_live_kill_and_switch_give_the_truth_of_the_same_actions_in_the_file(tmp_path: Path) -> None:
+    scenario = _column()
+    with formations.start(scenario, mode="lockstep", out=tmp_path / "live.mcap") as run:
+        assert run.step(0) == 0 and run.truth() is None  # held before tick 0
+        assert run.step(40) == 40 and run.tick == 40
+        truth = run.truth()
+        assert truth is not None and truth.tick == 38  # tick 39 began: it sent the truth of tick 38
+        killed_at = run.kill(0)
+        assert run.wait_until(3.0) == 60
+        switched_at = run.switch("line")
+    assert (killed_at, switched_at) == (2.0, 3.05)
+    live = run.result
+    assert live.complete and not live.alive[-1, 0] and live.alive[-1, 1:].all()
+    scheduled = scenario.with_(
+        phases=[*COLUMN, {"at_s": switched_at, "formation": "line"}],
+        process_faults=[{"robot": 0, "at_s": killed_at, "action": "kill"}],
+    )
+    formations.run(scheduled, mode="lockstep", out=tmp_path / "scheduled.mcap")
+    a, b = read_recording(tmp_path / "live.mcap"), read_recording(tmp_path / "scheduled.mcap")
+    assert len(a.truths) == scenario.ticks + 1
+    assert a.truths == b.truths  # every pose, contact and command of every tick, bit for bit
+    untouched = formations.run(scenario, mode="inprocess", record=False)
+    assert (untouched.poses != live.poses).any()  # the actions changed the run
+    texts = [text for _, _, text in _events(tmp_path / "live.mcap")]
+    assert any("live: kill robot 0 at t = 2 s" in t for t in texts)
+    assert any("killed agent 0" in t for t in texts) and any("formation switch to line" in t for t in texts)
+    assert [r.formation for r in a.architectures] == ["column", "line"]  # the replay shows the switch
+    assert live.error[-1] == pytest.approx(formations.open(tmp_path / "scheduled.mcap").error[-1], abs=0)
+
+
+@pytest.mark.multiprocess
+def test_live_process_actions_target_and_refusals(tmp_path: Path) -> None:
+    with formations.start(_column(4.0), mode="lockstep", out=tmp_path / "live.mcap") as run:
+        run.step(10)
+        assert run.freeze(2) == 0.5
+        with pytest.raises(formations.SupervisorError, match="no robot 9"):
+            run.kill(9)
+        with pytest.raises(formations.ScenarioError, match="unknown formation"):
+            run.switch("blob")
+        with pytest.raises(formations.SupervisorError, match="outside the arena"):
+            run.move_target(1000.0, 0.0)
+        run.step(10)
+        assert run.resume(2) == 1.0
+        assert run.move_target(10.0, 2.0) == 1.05
+        run.step(10)
+        assert run.restart(3) == 1.5
+        run.step(20)
+        assert run.switch("line", robots=[1, 2, 3, 0]) == 2.55
+        with pytest.raises(RuntimeError, match="has not finished"):
+            _ = run.result
+    assert run.result.complete and run.result.alive[-1].all()
+    texts = [text for _, _, text in _events(tmp_path / "live.mcap")]
+    for line in ("froze agent 2", "resumed agent 2", "target moved to (10.00, 2.00)", "restarted agent 3"):
+        assert any(line in t for t in texts), (line, texts)
+    last = read_recording(tmp_path / "live.mcap").architectures[-1]
+    assert {r.id: r.leader for r in last.robots} == {1: None, 2: 1, 3: 2, 0: 3}
+
+
+@pytest.mark.multiprocess
+def test_a_realtime_run_takes_live_actions_on_its_own_clock(tmp_path: Path) -> None:
+    with formations.start(_column(3.0), mode="realtime", out=tmp_path / "rt.mcap", speed=2.0) as run:
+        with pytest.raises(RuntimeError, match="lockstep"):
+            run.step(1)
+        run.wait_until(1.0)
+        assert run.tick >= 20
+        at = run.switch("line")
+        assert at >= 1.05
+    assert run.result.complete
+    assert [r.formation for r in read_recording(tmp_path / "rt.mcap").architectures] == ["column", "line"]
