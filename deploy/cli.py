@@ -13,16 +13,15 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from agents.params import parameter_table
+from deploy import api
 from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
 from deploy.pki import Authority, KeysError, load_authority
-from deploy.report import report
-from deploy.runconfig import scenario_params
-from deploy.runner import progress_printer, run_scenario
+from deploy.runner import progress_printer
 from deploy.scenario import DEFAULT_SCENARIO, Override, Scenario, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
-from deploy.supervisor import SupervisorError, run_distributed
+from deploy.supervisor import SupervisorError
 from protocol.faults import FOREVER, FaultRule
 from recording.reader import RecordingError
 
@@ -422,39 +421,27 @@ def _run(args: argparse.Namespace) -> int:
         )
     _check_run_options(args)
     scenario = load_scenario(args.scenario, cli_overrides(args))  # one validation, overrides in
-    params = scenario_params(scenario, args.paper_literal)
     try:
-        if args.mode == "inprocess":
-            result = run_scenario(
-                scenario,
-                params,
-                mode=args.mode,
-                out=args.out,
-                record=not args.no_record,
-                paper_literal=args.paper_literal,
-                live_port=args.live,
-                progress=progress_printer(scenario, args.quiet),
-            )
-        else:
-            result = run_distributed(
-                scenario,
-                params,
-                mode=args.mode,
-                out=args.out,
-                connect=args.connect,
-                paper_literal=args.paper_literal,
-                extra_args={
-                    "agent": args.agent_arg,
-                    "recorder": [] if args.live is None else ["--live", str(args.live)],
-                    "world": [*args.world_arg, "--speed", str(args.speed)],
-                },
-                progress=progress_printer(scenario, args.quiet),
-                topology=args.topology,
-                netns_loss=args.netns,
-                secure=not args.insecure,
-                authority=_authority(args),
-                deployment=_deployment(args, scenario),
-            )
+        result = api.run(
+            scenario,
+            mode=args.mode,
+            out=args.out,
+            record=not args.no_record,
+            paper_literal=args.paper_literal,
+            live_port=args.live,
+            progress=progress_printer(scenario, args.quiet),
+            connect=args.connect,
+            extra_args={
+                "agent": args.agent_arg,
+                "recorder": [] if args.live is None else ["--live", str(args.live)],
+                "world": [*args.world_arg, "--speed", str(args.speed)],
+            },
+            topology=args.topology,
+            netns_loss=args.netns,
+            secure=not args.insecure,
+            authority=_authority(args),
+            deployment=_deployment(args, scenario),
+        )
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -514,7 +501,7 @@ def _foreign_recording(path: Path, what: str) -> Iterator[None]:
 
 def _report(args: argparse.Namespace) -> int:
     with _foreign_recording(args.recording, "measure"):
-        summary = report(args.recording)
+        summary = api.open(args.recording).summary
     print(json.dumps(summary) if args.json else render_text(summary))
     return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 

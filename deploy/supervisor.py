@@ -468,6 +468,9 @@ class Supervisor:
             while faults and self._due(faults[0]):
                 self._process_fault(faults.pop(0))
             self._apply_actions(holding)
+            if holding is not None and self.driven:
+                with self.changed:  # the script waits for the hold to be seen through
+                    self.changed.notify_all()
             with self.bus.lock:
                 changes, self._changes = self._changes, []
             for name, alive in changes:
