@@ -15,6 +15,8 @@ Ingress, per role:
   ``run/control`` (its hold and its end), declares ``alive/world``; it subscribes
   to ``robot/*/cmd``, ``team/command``, ``run/control``.
 - ``recorder`` declares ``alive/recorder`` and subscribes to everything of the run.
+- ``ctl`` (``formations ctl``, with the identity the supervisor makes for it) queries
+  ``run/ctl`` and does nothing else; the supervisor answers it.
 - ``supervisor`` is the run's router: it forwards what the others may say, and
   itself says ``team/command``, ``run/control`` (start, go), ``run/event`` and
   answers ``run/config``.  Its session polices every client's and peer's
@@ -33,7 +35,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from deploy.pki import role_of_robot
+from deploy.pki import CTL_ROLE, role_of_robot
 from protocol.keys import Keys
 
 LIVELINESS_WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
@@ -103,6 +105,11 @@ def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
     ]
 
 
+def ctl_rules(keys: Keys) -> list[dict[str, Any]]:
+    """``formations ctl``: it asks the supervisor on ``run/ctl``, and nothing else."""
+    return [_rule("ctl-asks", ["query"], [keys.ctl()])]
+
+
 def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
     """Every key that is put or declared as a token in a run with these robots."""
     per_robot = [
@@ -142,6 +149,7 @@ def access_control(keys: Keys, robots: Sequence[int], routers: Sequence[str] = (
         "world": world_rules(keys, robots),
         "recorder": recorder_rules(keys),
         **{role_of_robot(r): robot_rules(keys, r) for r in robots},
+        CTL_ROLE: ctl_rules(keys),
     }
     members = list(by_role)
     egress = relay_rules("members-egress", keys, robots, flow="egress")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from agents.params import parameter_table
 from deploy import api
+from deploy.ctl import add_ctl_parser, ctl_command
 from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
@@ -399,6 +400,7 @@ def _parser() -> argparse.ArgumentParser:
         sub.add_parser(name, help=what[1], add_help=False)
 
     add_keys_parser(sub)
+    add_ctl_parser(sub)
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     layout = sub.add_parser("layout", help="write the Foxglove layout (import it in Foxglove's Layout menu)")
     layout.add_argument(
@@ -559,6 +561,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _sweep(args)
         if args.command == "keys":
             return keys_command(args)
+        if args.command == "ctl":
+            return ctl_command(args)
         if args.command == "atlas":
             from deploy import atlas
 

@@ -34,7 +34,7 @@ from deploy.pki import (
 from protocol.keys import Keys
 from protocol.transport import ACCESS_CONTROL
 
-ROLE = re.compile(r"^(supervisor|world|recorder|robot-\d+|router-[a-z][a-z0-9-]{0,14})$")
+ROLE = re.compile(r"^(supervisor|world|recorder|ctl|robot-\d+|router-[a-z][a-z0-9-]{0,14})$")
 
 
 def add_keys_parser(sub: Any) -> None:
@@ -50,7 +50,7 @@ def add_keys_parser(sub: Any) -> None:
     init.add_argument("--days", type=int, default=365, help="validity (default 365)")
     iss = what.add_parser("issue", help="an identity directory for one role")
     iss.add_argument("dir", type=Path, metavar="DIR", help="the CA's directory (keys init)")
-    iss.add_argument("role", help="supervisor, world, recorder or robot-<id>")
+    iss.add_argument("role", help="supervisor, world, recorder, ctl or robot-<id>")
     iss.add_argument("--out", type=Path, required=True, metavar="IDENTITY")
     iss.add_argument(
         "--host",
@@ -72,7 +72,7 @@ def keys_command(args: argparse.Namespace) -> int:
         print(f"CA in {args.dir} (ca.pem, ca-key.pem: keep ca-key.pem on this machine only)")
         return 0
     if not ROLE.match(args.role):
-        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder, robot-<id> or router-<host>")
+        raise KeysError(f"role {args.role!r}: expected supervisor, world, recorder, ctl, robot-<id> or router-<host>")
     if (args.run is None) != (args.robots is None):
         raise KeysError("--run and --robots go together (the policy names the run's robots)")
     authority = load_authority(args.dir)

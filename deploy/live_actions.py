@@ -11,7 +11,7 @@ tick, and are logged to /events and recorded alike.
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +34,8 @@ class LiveAction:
     t_s: float | None = field(default=None, init=False)
     """The sim time it takes effect at."""
     error: str | None = field(default=None, init=False)
+    on_done: Callable[[LiveAction], None] | None = field(default=None, init=False)
+    """Called once applied (``formations ctl``'s answer)."""
 
     def apply(self, supervisor: Supervisor) -> None:
         try:
@@ -42,6 +44,15 @@ class LiveAction:
             self.error = str(error)
         finally:
             self.done.set()
+            if self.on_done is not None:
+                self.on_done(self)
+
+    def fail(self, error: str) -> None:
+        """Never applied: ``error`` says why."""
+        self.error = error
+        self.done.set()
+        if self.on_done is not None:
+            self.on_done(self)
 
     def perform(self, supervisor: Supervisor) -> float:
         raise NotImplementedError
@@ -156,3 +167,28 @@ def formation_relations(
             key=lambda r: r.robot,
         )
     )
+
+
+def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radius: float) -> LiveAction:
+    """A live action from its JSON form (``formations ctl``): ``{"action": "kill", "robot": 0}``,
+    ``{"action": "switch", "formation": "line", "robots": [1, 2], "d": 0.5}``,
+    ``{"action": "target", "x": 1.0, "y": 2.0}``; ScenarioError for anything else."""
+    action = request.get("action")
+    try:
+        if action in PROCESS_ACTIONS:
+            return ProcessAction(robot=int(request["robot"]), action=str(action))
+        if action == "switch":
+            team = [int(r) for r in request.get("robots") or robots]
+            d = float(request.get("d", DEFAULT_GAP_M))
+            return Switch(
+                formation=str(request["formation"]),
+                relations=formation_relations(str(request["formation"]), team, radius, d),
+            )
+        if action == "target":
+            return MoveTarget(x=float(request["x"]), y=float(request["y"]))
+    except (KeyError, TypeError, ValueError) as error:
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(f"{action}: a malformed request ({error!r})") from None
+    known = ", ".join([*PROCESS_ACTIONS, "switch", "target"])
+    raise ScenarioError(f"unknown action {action!r}: one of {known}")

@@ -38,6 +38,10 @@ class KeysError(ValueError):
     """A key directory is missing, unreadable or not owner-only; the message names the file."""
 
 
+CTL_ROLE = "ctl"
+"""The role of ``formations ctl``: it may ask the supervisor for live actions, nothing else."""
+
+
 def role_of_robot(robot: int) -> str:
     return f"robot-{robot}"
 

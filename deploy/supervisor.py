@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import msgspec
 
 from agents.params import Params
+from deploy.ctl_server import CtlServer
 from deploy.deployment import Deployment
 from deploy.hosts import Placement
 from deploy.identities import RunIdentities
@@ -215,12 +216,15 @@ class Supervisor:
         self.actions: list[LiveAction] = []
         """Live actions to apply, in order (deploy/live_actions.py), at the next hold (lockstep)
         or at once (realtime)."""
-        self.go_before = 0 if driven and mode == "lockstep" else None
+        self.at_holds = driven and mode == "lockstep"
+        """Live actions wait for the next hold (the world holds before every tick)."""
+        self.go_before = 0 if self.at_holds else None
         """Driven lockstep: the world may run the ticks before this one (None: every tick)."""
         self.finished = False  # the world has exited
         self.commands = len(schedule(scenario))  # the team commands sent so far (their seq)
         self._live_commands: list[TeamCommand] = []
         self._gone: list[int] = []  # robots killed at this hold (the go tells the world)
+        self.ctl: CtlServer | None = None
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         name = key[len(self.keys.alive("")) :].strip("/")
@@ -374,6 +378,7 @@ class Supervisor:
         self._wait_alive(expected, MANUAL_START_TIMEOUT_S if manual else START_TIMEOUT_S)
         for command in schedule(self.scenario):
             self.bus.publish(self.keys.team_command(), encode(command))
+        self.ctl = CtlServer(self)
         self.bus.publish(self.keys.control(), encode(Control(action="start")))
         self.started = True
 
@@ -435,8 +440,8 @@ class Supervisor:
         return self.go_before is None or holding < self.go_before
 
     def _apply_actions(self, holding: int | None) -> None:
-        """Apply the queued live actions at this hold (lockstep) or now (realtime)."""
-        if self.mode == "lockstep" and holding is None:
+        """Apply the queued live actions at this hold (a driven lockstep run) or now."""
+        if self.at_holds and holding is None:
             return
         with self.bus.lock:
             actions, self.actions = self.actions, []
@@ -447,7 +452,7 @@ class Supervisor:
         """Nothing for the loop to do until a callback or the script wakes it."""
         if self._changes:
             return False
-        if self.actions and (self.mode != "lockstep" or self._holding is not None):
+        if self.actions and (not self.at_holds or self._holding is not None):
             return False
         return self._holding is None or not self._may_go(self._holding)
 
@@ -507,6 +512,13 @@ class Supervisor:
 
     def stop(self) -> None:
         """Stop every child still running (SIGTERM, then SIGKILL), by PID; close the router."""
+        if self.ctl is not None:
+            self.ctl.close()
+            self.ctl = None
+        with self.bus.lock:
+            unapplied, self.actions = self.actions, []
+        for action in unapplied:
+            action.fail("the run ended before it was applied")
         for child in self.children:
             if child.process.poll() is None:
                 child.process.send_signal(signal.SIGTERM)

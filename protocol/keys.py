@@ -93,6 +93,10 @@ class Keys:
     def event(self) -> str:
         return f"{self.prefix}/run/event"
 
+    def ctl(self) -> str:
+        """Live actions from ``formations ctl``: queries the supervisor answers."""
+        return f"{self.prefix}/run/ctl"
+
     def alive(self, role: str, ident: int | str = "") -> str:
         suffix = f"/{ident}" if ident != "" else ""
         return f"{self.prefix}/alive/{role}{suffix}"

@@ -1,0 +1,114 @@
+"""``formations ctl RUN ACTION ...``: live actions on a running run, from another terminal.
+
+RUN is the run's recording (``runs/x.mcap``) or its state file (``runs/x.mcap.run.json``,
+deploy/ctl_server.py), which names the router's endpoint and, in a secure run, the identity
+the supervisor made for ``ctl``.  The action is a query on ``run/ctl``; the answer comes once
+the supervisor has applied it, with the sim time it takes effect at.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from deploy.ctl_server import STATE_SUFFIX, state_path
+from deploy.scenario import PROCESS_ACTIONS, ScenarioError
+from protocol.keys import Keys
+from protocol.transport import zenoh_config
+from protocol.zenoh_bus import ZenohBus
+
+ANSWER_TIMEOUT_S = 30.0
+
+
+class CtlError(RuntimeError):
+    """No answer from the run, or the run refused the action."""
+
+
+def add_ctl_parser(sub: Any) -> None:
+    ctl = sub.add_parser(
+        "ctl",
+        help="act on a running run: kill, freeze, resume, restart a robot, switch, move the target",
+        description="Live actions on a run started by `formations run` or `formations.start` (docs/api.md).",
+    )
+    ctl.add_argument("run", type=Path, metavar="RUN", help="the run's recording (RUN.mcap) or its RUN.mcap.run.json")
+    ctl.add_argument(
+        "--keys", type=Path, metavar="DIR", help="the identity to use (default: the one the run's supervisor made)"
+    )
+    ctl.add_argument("--timeout", type=float, default=ANSWER_TIMEOUT_S, metavar="S", help="longest wait for the answer")
+    actions = ctl.add_subparsers(dest="action", required=True, metavar="ACTION")
+    for name in PROCESS_ACTIONS:
+        actions.add_parser(name, help=f"{name} a robot's process").add_argument("robot", type=int)
+    switch = actions.add_parser("switch", help="switch to a catalogue formation from the next tick on")
+    switch.add_argument("formation")
+    switch.add_argument(
+        "--robots",
+        type=lambda t: [int(v) for v in t.split(",")],
+        metavar="I,J,...",
+        help="these robots, the first leads",
+    )
+    switch.add_argument("--d", type=float, default=0.5, metavar="M", help="the gap between bodies (default 0.5 m)")
+    target = actions.add_parser("target", help="move the team's target from the next tick on")
+    target.add_argument("x", type=float)
+    target.add_argument("y", type=float)
+    actions.add_parser("status", help="the run's current tick")
+
+
+def request_of(args: argparse.Namespace) -> dict[str, Any]:
+    if args.action in PROCESS_ACTIONS:
+        return {"action": args.action, "robot": args.robot}
+    if args.action == "switch":
+        return {"action": "switch", "formation": args.formation, "robots": args.robots, "d": args.d}
+    if args.action == "target":
+        return {"action": "target", "x": args.x, "y": args.y}
+    return {"action": "status"}
+
+
+def read_state(run: Path) -> dict[str, Any]:
+    path = run if run.name.endswith(STATE_SUFFIX) else state_path(run)
+    try:
+        state: dict[str, Any] = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(
+            f"{run}: no running run writes {path.name} there: give the recording of a run that is going"
+        ) from None
+    except (OSError, json.JSONDecodeError) as error:
+        raise ScenarioError(f"{path}: not a run's state file ({error})") from None
+    return state
+
+
+def ask(state: dict[str, Any], request: dict[str, Any], keys: Path | None, timeout_s: float) -> dict[str, Any]:
+    """The supervisor's answer to ``request``; CtlError if none comes (refused, or no run)."""
+    identity = keys if keys is not None else (Path(state["keys"]) if state.get("keys") else None)
+    try:
+        bus = ZenohBus(zenoh_config("client", connect=list(state["endpoints"]), identity=identity))
+    except Exception as error:  # noqa: BLE001 - zenoh's own error: the session did not open
+        raise CtlError(f"cannot reach the run at {', '.join(state['endpoints'])}: {error}") from None
+    try:
+        for reply in bus.session.get(Keys(state["run"]).ctl(), payload=json.dumps(request).encode(), timeout=timeout_s):
+            if reply.ok is not None:
+                answer: dict[str, Any] = json.loads(reply.ok.payload.to_bytes())
+                return answer
+    finally:
+        bus.close()
+    raise CtlError(
+        f"no answer from run {state['run']} within {timeout_s:g} s: it has ended, or refused these credentials"
+    )
+
+
+def ctl_command(args: argparse.Namespace) -> int:
+    """``formations ctl``: 0 done, 2 a refused action (bad input), 3 no answer."""
+    state = read_state(args.run)
+    try:
+        answer = ask(state, request_of(args), args.keys, args.timeout)
+    except CtlError as error:
+        print(f"formations ctl: {error}")
+        return 3
+    if not answer.get("ok"):
+        raise ScenarioError(f"ctl {args.action}: {answer.get('error')}")
+    if args.action == "status":
+        print(f"tick {answer['tick']} (t = {answer['t_s']:g} s)")
+    else:
+        print(f"{answer['text']}: at t = {answer['t_s']:g} s")
+    return 0

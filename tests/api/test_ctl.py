@@ -1,0 +1,72 @@
+"""``formations ctl`` against a secure run: works with the supervisor's credentials, refused without."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import formations
+from recording.reader import read_recording
+from tests.deploy.test_faults import _events
+
+FORMATIONS = [sys.executable, "-m", "deploy.cli"]
+
+
+def _ctl(*argv: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*FORMATIONS, "ctl", *argv], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.multiprocess
+def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Path) -> None:
+    scenario = formations.load(
+        "fig9-diamond-column", duration_s=3.0, start_formation="column", phases=[{"at_s": 0, "formation": "column"}]
+    )
+    out = tmp_path / "run.mcap"
+    with formations.start(scenario, mode="lockstep", out=out) as run:
+        run.step(20)
+        state_file = tmp_path / "run.mcap.run.json"
+        state = json.loads(state_file.read_text())
+        assert state_file.stat().st_mode & 0o077 == 0 and Path(state["keys"]).name == "ctl"
+        done = _ctl(str(out), "kill", "1")
+        assert (done.returncode, done.stdout.strip()) == (0, "kill robot 1: at t = 1 s"), done.stderr
+        done = _ctl(str(state_file), "switch", "line", "--robots", "0,2,3")
+        assert (done.returncode, done.stdout.strip()) == (0, "switch to line: at t = 1.05 s"), done.stderr
+        assert _ctl(str(out), "status").stdout.strip() == "tick 20 (t = 1 s)"
+        refused = _ctl(str(out), "kill", "9")
+        assert refused.returncode == 2 and "no robot 9" in refused.stderr
+        # another member's identity: the access control refuses its query
+        robot = Path(state["keys"]).parent / "robot-2"
+        denied = _ctl(str(out), "--keys", str(robot), "--timeout", "3", "kill", "2")
+        assert denied.returncode == 3 and "no answer" in denied.stdout
+        # no identity at all: the run's mutual TLS admits no session
+        bare = tmp_path / "bare.run.json"
+        bare.write_text(json.dumps({**state, "keys": None}))
+        unknown = _ctl(str(bare), "--timeout", "3", "kill", "2")
+        assert unknown.returncode == 3 and "cannot reach the run" in unknown.stdout
+        # a ctl identity of another CA: refused by the run's mutual TLS
+        other = tmp_path / "other"
+        subprocess.run([*FORMATIONS, "keys", "init", str(other)], check=True, capture_output=True)
+        issue = ["keys", "issue", str(other), "ctl", "--out", str(tmp_path / "ctl"), "--run", state["run"]]
+        subprocess.run([*FORMATIONS, *issue, "--robots", "0,1,2,3"], check=True, capture_output=True)
+        foreign = _ctl(str(out), "--keys", str(tmp_path / "ctl"), "--timeout", "3", "kill", "2")
+        assert foreign.returncode == 3 and "cannot reach the run" in foreign.stdout
+        run.step(5)
+    assert not state_file.exists()  # the state file goes with the run
+    final = read_recording(out)
+    alive = {r.id: r.alive for r in final.truths[-1].robots}
+    assert alive == {0: True, 1: False, 2: True, 3: True}  # robot 2 was never killed
+    assert final.architectures[-1].formation == "line"
+    texts = [text for _, _, text in _events(out)]
+    assert any("live: kill robot 1" in t for t in texts) and not any("kill robot 2" in t for t in texts)
+    assert _ctl(str(out), "status").returncode == 2  # the run is over: no state file
+
+
+def test_ctl_names_a_missing_run(tmp_path: Path) -> None:
+    done = _ctl(str(tmp_path / "none.mcap"), "kill", "0")
+    assert done.returncode == 2 and "no running run" in done.stderr
+    shutil.rmtree(tmp_path)
