@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from deploy.live_actions import LiveAction, action_from_request
 from deploy.pki import CTL_ROLE
 from deploy.scenario import ScenarioError
+from protocol.zenoh_bus import ZenohSubscription
 
 if TYPE_CHECKING:
     from deploy.supervisor import Supervisor
@@ -45,7 +46,9 @@ class CtlServer:
         self.path = state_path(supervisor.out)
         robots = [r.id for r in supervisor.scenario.robots]
         self._robots, self._radius = robots, supervisor.scenario.robots[0].radius
-        self._queryable = supervisor.bus.session.declare_queryable(supervisor.keys.ctl(), self._on_query)
+        self._queryable = ZenohSubscription(
+            supervisor.bus.session.declare_queryable(supervisor.keys.ctl(), self._on_query)
+        )
         keys = supervisor.identities.directory(CTL_ROLE) if supervisor.identities is not None else None
         state = {
             "run": supervisor.run,

@@ -2,7 +2,8 @@
 
 - agents never imports world (nor deploy, recording): an agent knows only its keys;
 - world never imports agents (nor deploy, recording);
-- protocol imports no other package of the project.
+- protocol imports no other package of the project;
+- formations (the public API) only re-exports: no package of the project imports it.
 """
 
 from __future__ import annotations
@@ -13,11 +14,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PROJECT_PACKAGES = {"protocol", "agents", "world", "recording", "deploy"}
+PROJECT_PACKAGES = {"protocol", "agents", "world", "recording", "deploy", "formations"}
 FORBIDDEN: dict[str, set[str]] = {
-    "agents": {"world", "deploy", "recording"},
-    "world": {"agents", "deploy", "recording"},
-    "protocol": {"agents", "world", "recording", "deploy"},
+    "agents": {"world", "deploy", "recording", "formations"},
+    "world": {"agents", "deploy", "recording", "formations"},
+    "protocol": {"agents", "world", "recording", "deploy", "formations"},
+    "recording": {"formations"},
+    "deploy": {"formations"},
 }
 DYNAMIC_IMPORTERS = {"import_module", "__import__"}
 

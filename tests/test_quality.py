@@ -10,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-PACKAGES = ["protocol", "agents", "world", "recording", "deploy", "benchmarks"]
+PACKAGES = ["protocol", "agents", "world", "recording", "deploy", "benchmarks", "formations"]
 
 
 def _tool(name: str, *args: str) -> subprocess.CompletedProcess[str]:
