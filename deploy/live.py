@@ -117,7 +117,7 @@ class LiveRun:
         sup = self.supervisor
         try:
             with sup.changed:
-                sup.go_before = None
+                sup.hold.go_before = None
                 sup.changed.notify_all()
             if self._thread is not None:
                 self._thread.join()
@@ -183,16 +183,16 @@ class LiveRun:
         sup = self.supervisor
         target = min(self.ticks, self._held() + n)
         with sup.changed:
-            sup.go_before = target
+            sup.hold.go_before = target
             sup.changed.notify_all()
-        self._wait(lambda: sup._holding == target and sup.tick == target, f"step to tick {target}")
+        self._wait(lambda: sup.hold.holding == target and sup.tick == target, f"step to tick {target}")
         return self.tick
 
     def _held(self) -> int:
         """The tick the world holds before (waiting for the world's first hold)."""
         sup = self.supervisor
-        self._wait(lambda: sup._holding is not None, "the world's first hold")
-        return sup._holding if sup._holding is not None else sup.tick
+        self._wait(lambda: sup.hold.holding is not None, "the world's first hold")
+        return sup.hold.holding if sup.hold.holding is not None else sup.tick
 
     def wait_until(self, t_s: float) -> int:
         """Until the sim clock reaches ``t_s``: lockstep steps to its tick, realtime waits for it."""

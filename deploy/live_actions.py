@@ -120,7 +120,7 @@ class ProcessAction(LiveAction):
     def perform(self, supervisor: Supervisor) -> float:
         if self.action not in PROCESS_ACTIONS:
             raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
-        if supervisor._agent(self.robot) is None:
+        if supervisor.children.agent(self.robot) is None:
             raise ScenarioError(f"no robot {self.robot} in this run")
         t_s = round(_now_tick(supervisor) * supervisor.config.dt, 9)
         supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")
