@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -70,3 +71,26 @@ def test_ctl_names_a_missing_run(tmp_path: Path) -> None:
     done = _ctl(str(tmp_path / "none.mcap"), "kill", "0")
     assert done.returncode == 2 and "no running run" in done.stderr
     shutil.rmtree(tmp_path)
+
+
+@pytest.mark.multiprocess
+def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
+    out = tmp_path / "cli.mcap"
+    argv = [*FORMATIONS, "run", "fig6-line", "--mode", "realtime", "--speed", "2", "--duration", "8"]
+    run = subprocess.Popen([*argv, "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        state = tmp_path / "cli.mcap.run.json"
+        for _ in range(600):
+            if state.exists() or run.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert state.exists(), run.communicate(timeout=60)
+        done = _ctl(str(out), "switch", "column")
+        assert done.returncode == 0 and done.stdout.startswith("switch to column: at t = "), done.stderr
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode in (0, 3), stderr
+    assert [r.formation for r in read_recording(out).architectures][-1] == "column"
