@@ -87,3 +87,31 @@ def test_a_realtime_run_takes_live_actions_on_its_own_clock(tmp_path: Path) -> N
         assert at >= 1.05
     assert run.result.complete
     assert [r.formation for r in read_recording(tmp_path / "rt.mcap").architectures] == ["column", "line"]
+
+
+@pytest.mark.multiprocess
+def test_an_error_in_the_block_stops_the_run_and_leaves_a_readable_recording(tmp_path: Path) -> None:
+    run = formations.start(_column(4.0), mode="lockstep", out=tmp_path / "stopped.mcap")
+    with pytest.raises(KeyError), run:
+        assert (run.ticks, run.t_s) == (80, 0.0)
+        run.step(30)
+        assert run.t_s == 1.5
+        children = [c.process for c in run.supervisor.children]
+        raise KeyError("the script failed")
+    assert all(p.poll() is not None for p in children)  # every process stopped
+    assert not (tmp_path / "stopped.mcap.run.json").exists()
+    stopped = formations.open(tmp_path / "stopped.mcap")
+    assert not stopped.complete and 20 <= len(stopped.t) <= 31
+    with pytest.raises(RuntimeError, match="has not finished"):
+        _ = run.result
+
+
+@pytest.mark.multiprocess
+def test_finish_runs_to_the_end_and_measures(tmp_path: Path) -> None:
+    with formations.start(_column(2.0), mode="lockstep", out=tmp_path / "done.mcap") as run:
+        run.step(10)
+        result = run.finish()
+        assert run.finish() is result  # once
+    assert result is run.result and result.complete and result.robots == 4
+    assert result.summary["ticks"] == 40 and result.converged == result.summary["converged"]
+    assert result.recording == tmp_path / "done.mcap" and result.phases[0]["formation"] == "column"
