@@ -131,7 +131,7 @@ class LiveRun:
         return self._result
 
     def stop(self) -> None:
-        """End the run now: every process stopped, the recording finished (incomplete)."""
+        """End the run at once: every process stopped, the recording finished (incomplete)."""
         self.supervisor.stop()
         if self._thread is not None:
             self._thread.join(timeout=30)

@@ -29,7 +29,7 @@ def due(fault: ProcessFault, supervisor: Supervisor) -> bool:
 
 
 def apply_process_fault(fault: ProcessFault, supervisor: Supervisor) -> None:
-    """Do ``fault`` to its robot's process now, and say so on /events."""
+    """Do ``fault`` to its robot's process at once, and say so on /events."""
     children = supervisor.children
     child = children.agent(fault.robot)
     if child is None:

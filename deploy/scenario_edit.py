@@ -1,7 +1,7 @@
 """Changing a scenario in code: keyword changes turned into overrides of its file's fields.
 
 ``edit(scenario, robots=6, formation="column")`` is the scenario validated again, in one pass,
-with its text, its earlier overrides and these: a bad value raises the ScenarioError the file
+with its text, the overrides it was made with and these: a bad value raises the ScenarioError the file
 would, naming ``with_(KEYWORD=...)`` as its origin (docs/api.md).
 """
 
