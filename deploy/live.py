@@ -167,7 +167,6 @@ class LiveRun:
             while not done():
                 self._raise_failure()
                 if sup.finished:
-                    self._raise_failure()
                     return
                 if time.monotonic() > deadline:
                     raise SupervisorError(f"{what}: not within {timeout_s:.0f} s")
