@@ -109,3 +109,15 @@ def test_a_live_switch_of_some_robots_renames_the_catalogue_formation() -> None:
         formation_relations("lin", [0, 1], 0.1)
     with pytest.raises(formations.ScenarioError, match="distinct"):
         formation_relations("line", [1, 1], 0.1)
+
+
+def test_load_raises_the_message_the_cli_prints(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from deploy.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text((SCENARIO_DIR / "fig6-line.toml").read_text().replace("count = 4", "count = 4\ncolour = 1"))
+    with pytest.raises(formations.ScenarioError) as raised:
+        formations.load(bad)
+    assert main(["run", str(bad), "--mode", "inprocess", "--no-record"]) == 2
+    assert capsys.readouterr().err.strip() == f"formations: {raised.value}"
+    assert "team.colour: unknown field" in str(raised.value)
