@@ -29,8 +29,8 @@ from protocol.messages import Truth
 from recording.paths import claim
 
 ACTION_TIMEOUT_S = 60.0
-"""Longest wait for the supervisor's loop to apply an action or reach a tick (a restart
-starts a whole process)."""
+"""Longest wait for the supervisor's loop to apply an action, or for the clock to move on
+(a restart starts a whole process)."""
 
 
 class LiveRun:
@@ -161,15 +161,18 @@ class LiveRun:
         return self.scenario.ticks
 
     def _wait(self, done: Callable[[], bool], what: str, timeout_s: float = ACTION_TIMEOUT_S) -> None:
-        deadline = time.monotonic() + timeout_s
+        """Until ``done()``; SupervisorError if the clock made no progress for ``timeout_s``."""
         sup = self.supervisor
+        deadline, seen = time.monotonic() + timeout_s, sup.tick
         with sup.changed:
             while not done():
                 self._raise_failure()
                 if sup.finished:
                     return
+                if sup.tick != seen:  # a long step is no stall
+                    deadline, seen = time.monotonic() + timeout_s, sup.tick
                 if time.monotonic() > deadline:
-                    raise SupervisorError(f"{what}: not within {timeout_s:.0f} s")
+                    raise SupervisorError(f"{what}: the run made no progress for {timeout_s:.0f} s")
                 sup.changed.wait(0.1)
         self._raise_failure()
 
@@ -198,8 +201,7 @@ class LiveRun:
         tick = min(self.ticks, self.scenario.tick_of(t_s))
         if self.mode == "lockstep":
             return self.step(max(0, tick - self._held()))
-        timeout = max(ACTION_TIMEOUT_S, 4 * (tick - self.tick) * self.supervisor.config.dt)
-        self._wait(lambda: self.supervisor.tick >= tick, f"wait until t = {t_s:g} s", timeout)
+        self._wait(lambda: self.supervisor.tick >= tick, f"wait until t = {t_s:g} s")
         return self.tick
 
     # --- the world ---------------------------------------------------------------
