@@ -15,6 +15,7 @@ import tomli_w
 
 from deploy.deployment import Deployment
 from deploy.live import LiveRun
+from deploy.live_inprocess import InProcessLiveRun
 from deploy.netns import NetworkNamespaces
 from deploy.pki import Authority
 from deploy.results import Result, from_recording, from_truth
@@ -128,11 +129,15 @@ def start(
     authority: Authority | None = None,
     speed: float = 1.0,
     announce: Callable[[str], None] | None = None,
-) -> LiveRun:
+) -> LiveRun | InProcessLiveRun:
     """A run to drive from this script (deploy/live.py); use it as ``with start(...) as run``.
-    Lockstep holds before tick 0 until ``run.step`` or ``run.wait_until``; realtime runs at
-    ``speed`` sim seconds per wall second."""
+    Lockstep (and inprocess, deploy/live_inprocess.py) holds before tick 0 until ``run.step``
+    or ``run.wait_until``; realtime runs at ``speed`` sim seconds per wall second."""
     scenario = _scenario(scenario)
+    if mode == "inprocess":
+        return InProcessLiveRun(
+            scenario, scenario_params(scenario, paper_literal), None if out is None else Path(out), paper_literal
+        )
     return LiveRun(
         scenario,
         scenario_params(scenario, paper_literal),

@@ -26,6 +26,18 @@ from world.node import WorldNode
 from world.ticks import run_ticks
 
 Progress = Callable[[int, int], None]
+Hold = Callable[[int, "InProcessTeam"], None]
+"""Called before every tick with the run's team (a run driven from a script, deploy/live_inprocess.py)."""
+
+
+@dataclass
+class InProcessTeam:
+    """What an in-process run is made of: its bus, keys, world and agents (in id order)."""
+
+    bus: InProcessBus
+    keys: Keys
+    world: WorldNode
+    agents: list[AgentNode]
 
 
 @dataclass
@@ -55,12 +67,17 @@ class InProcessPacer:
         ticks: int,
         progress: Progress | None,
         between_ticks: Callable[[], None] | None,
+        team: InProcessTeam | None = None,
+        hold: Hold | None = None,
     ) -> None:
         self.bus, self.world, self.ticks = bus, world, ticks
         self.progress, self.between_ticks = progress, between_ticks
+        self.team, self._hold = team, hold
 
     def hold(self, tick: int) -> None:
-        """Process faults are for separate processes: nothing to hold for."""
+        """A driven run's hook; scheduled process faults are for separate processes."""
+        if self._hold is not None and self.team is not None:
+            self._hold(tick, self.team)
 
     def await_commands(self, tick: int, last: bool) -> None:
         self.bus.pump()
@@ -85,9 +102,11 @@ def run_inprocess(
     attach: Callable[[InProcessBus, Keys], None] | None = None,
     config: RunConfig | None = None,
     between_ticks: Callable[[], None] | None = None,
+    hold: Hold | None = None,
 ) -> RunOutput:
     """Run ``scenario`` to its end on one in-process bus; ``attach`` adds observers;
-    ``between_ticks`` is called after every tick (it may raise to stop the run there)."""
+    ``between_ticks`` is called after every tick (it may raise to stop the run there);
+    ``hold`` before every tick, with the team (a run driven from a script)."""
     bus = InProcessBus()
     keys = Keys(run)
     config = config or run_config(scenario, run, params)
@@ -103,7 +122,8 @@ def run_inprocess(
         bus.publish(keys.team_command(), encode(command))
     started = time.perf_counter()
     try:
-        run_ticks(world, ticks, InProcessPacer(bus, world, ticks, progress, between_ticks))
+        team = InProcessTeam(bus, keys, world, agents)
+        run_ticks(world, ticks, InProcessPacer(bus, world, ticks, progress, between_ticks, team, hold))
     finally:
         wall_s = time.perf_counter() - started
         for agent in agents:

@@ -13,14 +13,29 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from agents.formations import CATALOGUE, validate_team
 from deploy.scenario import PROCESS_ACTIONS, ProcessFault, ScenarioError
-from protocol.messages import Relation, TeamCommand
+from protocol.messages import Relation, RunConfig, TeamCommand
 
-if TYPE_CHECKING:
-    from deploy.supervisor import Supervisor
+
+class Target(Protocol):
+    """What a live action acts on: the supervisor of a distributed run, or an in-process run's
+    driver (deploy/live_inprocess.py)."""
+
+    tick: int
+    config: RunConfig
+    commands: int
+
+    def event(self, text: str, level: str = "info") -> None: ...
+
+    def team_command(self, command: TeamCommand) -> None: ...
+
+    def process_fault(self, fault: ProcessFault) -> None: ...
+
+    def has_robot(self, robot: int) -> bool: ...
+
 
 DEFAULT_GAP_M = 0.5
 """A switch's gap d between bodies when none is given: a [[phase]] table's default."""
@@ -37,7 +52,7 @@ class LiveAction:
     on_done: Callable[[LiveAction], None] | None = field(default=None, init=False)
     """Called once applied (``formations ctl``'s answer)."""
 
-    def apply(self, supervisor: Supervisor) -> None:
+    def apply(self, supervisor: Target) -> None:
         try:
             self.t_s = self.perform(supervisor)
         except Exception as error:  # noqa: BLE001 - reported to the script that asked
@@ -54,14 +69,14 @@ class LiveAction:
         if self.on_done is not None:
             self.on_done(self)
 
-    def perform(self, supervisor: Supervisor) -> float:
+    def perform(self, supervisor: Target) -> float:
         raise NotImplementedError
 
     def describe(self) -> str:
         raise NotImplementedError
 
 
-def _now_tick(supervisor: Supervisor) -> int:
+def _now_tick(supervisor: Target) -> int:
     return supervisor.tick
 
 
@@ -72,7 +87,7 @@ class Switch(LiveAction):
     formation: str = "line"
     relations: tuple[Relation, ...] = ()
 
-    def perform(self, supervisor: Supervisor) -> float:
+    def perform(self, supervisor: Target) -> float:
         tick = _now_tick(supervisor) + 1
         t_s = round(tick * supervisor.config.dt, 9)
         seq = supervisor.commands + 1
@@ -93,7 +108,7 @@ class MoveTarget(LiveAction):
     x: float = 0.0
     y: float = 0.0
 
-    def perform(self, supervisor: Supervisor) -> float:
+    def perform(self, supervisor: Target) -> float:
         xmin, ymin, xmax, ymax = supervisor.config.world.bounds
         if not (xmin <= self.x <= xmax and ymin <= self.y <= ymax):
             raise ScenarioError(
@@ -117,10 +132,10 @@ class ProcessAction(LiveAction):
     robot: int = 0
     action: str = "kill"
 
-    def perform(self, supervisor: Supervisor) -> float:
+    def perform(self, supervisor: Target) -> float:
         if self.action not in PROCESS_ACTIONS:
             raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
-        if supervisor.children.agent(self.robot) is None:
+        if not supervisor.has_robot(self.robot):
             raise ScenarioError(f"no robot {self.robot} in this run")
         t_s = round(_now_tick(supervisor) * supervisor.config.dt, 9)
         supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")

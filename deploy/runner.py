@@ -21,7 +21,7 @@ from typing import Any
 import msgspec
 
 from agents.params import Params
-from deploy.inprocess import run_inprocess
+from deploy.inprocess import Hold, run_inprocess
 from deploy.runconfig import phase_specs, run_config
 from deploy.scenario import Scenario
 from deploy.summary import summarize, timeline
@@ -112,8 +112,10 @@ def run_scenario(
     paper_literal: bool = False,
     progress: Callable[[int, int], None] | None = None,
     live_port: int | None = None,
+    hold: Hold | None = None,
 ) -> RunResult:
-    """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure."""
+    """Run, record to ``out`` (default runs/<scenario>-<time>.mcap) and measure; ``hold``: a
+    driven run's hook before every tick (deploy/live_inprocess.py)."""
     run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
     keys = Keys(run)
     config = run_config(scenario, run, params, run_metadata(scenario, mode, paper_literal))
@@ -130,7 +132,14 @@ def run_scenario(
     try:
         with signals_between_ticks() as check:
             output = run_inprocess(
-                scenario, params, run=run, progress=progress, attach=attach, config=config, between_ticks=check
+                scenario,
+                params,
+                run=run,
+                progress=progress,
+                attach=attach,
+                config=config,
+                between_ticks=check,
+                hold=hold,
             )
     finally:
         if recorder is not None:

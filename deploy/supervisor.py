@@ -263,6 +263,9 @@ class Supervisor:
         """Apply a process fault now (a scheduled one when due, a live one at once)."""
         apply_process_fault(fault, self)
 
+    def has_robot(self, robot: int) -> bool:
+        return self.children.agent(robot) is not None
+
     def team_command(self, command: TeamCommand) -> None:
         """Send a team command (a live switch or target move); it counts in the seq numbering."""
         self.commands = max(self.commands, command.seq)

@@ -115,3 +115,40 @@ def test_finish_runs_to_the_end_and_measures(tmp_path: Path) -> None:
     assert result is run.result and result.complete and result.robots == 4
     assert result.summary["ticks"] == 40 and result.converged == result.summary["converged"]
     assert result.recording == tmp_path / "done.mcap" and result.phases[0]["formation"] == "column"
+
+
+def test_an_inprocess_live_switch_and_target_equal_the_same_phases_in_the_file(tmp_path: Path) -> None:
+    scenario = _column(4.0)
+    with formations.start(scenario, mode="inprocess", out=tmp_path / "live.mcap") as run:
+        assert run.step(20) == 20 and run.t_s == 1.0
+        truth = run.truth()
+        assert truth is not None and truth.tick == 18
+        switched_at = run.switch("line")
+        run.step(10)
+        moved_at = run.move_target(20.0, 3.0)
+        with pytest.raises(formations.SupervisorError, match="for separate processes"):
+            run.freeze(1)
+    assert (switched_at, moved_at) == (1.05, 1.55) and run.result.complete
+    scheduled = scenario.with_(
+        phases=[*COLUMN, {"at_s": switched_at, "formation": "line"}, {"at_s": moved_at, "target": [20.0, 3.0]}]
+    )
+    formations.run(scheduled, out=tmp_path / "scheduled.mcap")
+    a, b = read_recording(tmp_path / "live.mcap"), read_recording(tmp_path / "scheduled.mcap")
+    assert len(a.truths) == scenario.ticks + 1 and a.truths == b.truths
+
+
+@pytest.mark.multiprocess
+def test_an_inprocess_live_kill_equals_the_same_kill_in_a_lockstep_file(tmp_path: Path) -> None:
+    scenario = _column()
+    with formations.start(scenario, mode="inprocess", out=tmp_path / "live.mcap") as run:
+        run.step(40)
+        killed_at = run.kill(0)
+        run.wait_until(3.0)
+        switched_at = run.switch("line")
+    scheduled = scenario.with_(
+        phases=[*COLUMN, {"at_s": switched_at, "formation": "line"}],
+        process_faults=[{"robot": 0, "at_s": killed_at, "action": "kill"}],
+    )
+    formations.run(scheduled, mode="lockstep", out=tmp_path / "lockstep.mcap")
+    a, b = read_recording(tmp_path / "live.mcap"), read_recording(tmp_path / "lockstep.mcap")
+    assert not a.truths[-1].robots[0].alive and a.truths == b.truths
