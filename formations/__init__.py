@@ -6,6 +6,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from deploy.api import API_VERSION, load, open, run, scenarios, start
 from deploy.live import LiveRun
+from deploy.live_inprocess import InProcessLiveRun
 from deploy.results import Result
 from deploy.scenario import Scenario, ScenarioError
 from deploy.supervisor import SupervisorError
@@ -21,6 +22,7 @@ except PackageNotFoundError:  # a source tree that is not installed
 __all__ = [
     "API_VERSION",
     "FaultRule",
+    "InProcessLiveRun",
     "LiveRun",
     "RecordingError",
     "Result",
