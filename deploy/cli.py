@@ -6,24 +6,23 @@ import argparse
 import contextlib
 import importlib.resources
 import json
-import math
-import re
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from agents.params import parameter_table
+from deploy import api
+from deploy.ctl import add_ctl_parser, ctl_command
 from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
 from deploy.pki import Authority, KeysError, load_authority
-from deploy.report import report
-from deploy.runconfig import scenario_params
-from deploy.runner import progress_printer, run_scenario
+from deploy.run_options import check_run_options, cli_overrides
+from deploy.runner import progress_printer
 from deploy.scenario import DEFAULT_SCENARIO, Override, Scenario, ScenarioError, load_scenario, paper_scenarios
 from deploy.summary import render_text
-from deploy.supervisor import SupervisorError, run_distributed
-from protocol.faults import FOREVER, FaultRule
+from deploy.supervisor import SupervisorError
+from protocol.faults import FaultRule
 from recording.reader import RecordingError
 
 LAYOUT = Path(str(importlib.resources.files("recording") / "layouts" / "formations-layout.json"))
@@ -34,10 +33,6 @@ EXIT_BAD_INPUT = 2
 EXIT_INCOMPLETE = 3
 """The run failed or is incomplete (ticks missing, ended before its duration): see the summary."""
 MAX_SWEEP_SEEDS = 1000
-ENDPOINT = re.compile(
-    r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$"
-    r"|^unixsock-stream/.+$"
-)
 
 
 def _override(text: str) -> tuple[str, float | bool]:
@@ -101,88 +96,6 @@ def _pair(text: str) -> tuple[float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
     return a, b
-
-
-def cli_faults(args: argparse.Namespace) -> list[Override]:
-    """The command line's link faults as one added [[fault]] table (none if it names none)."""
-    if not (args.drop or args.latency or args.jitter or args.burst or args.duplicate or args.reorder):
-        if args.fault_window:
-            raise ScenarioError(
-                "--fault-window: no link fault to apply in it: add --drop, --latency, "
-                "--jitter, --burst, --duplicate or --reorder"
-            )
-        return []
-    window = args.fault_window or (0.0, FOREVER)
-    enter, leave = args.burst or (0.0, 1.0)
-    table = {
-        "from_s": window[0],
-        "until_s": window[1],
-        "drop": args.drop,
-        "latency": args.latency,
-        "jitter": args.jitter,
-        "burst_enter": enter,
-        "burst_exit": leave,
-        "duplicate": args.duplicate,
-        "reorder": args.reorder,
-    }
-    return [
-        Override(
-            "fault",
-            table,
-            "the link-fault options (--drop, --latency, --jitter, --burst, --duplicate, --reorder, --fault-window)",
-        )
-    ]
-
-
-def cli_overrides(args: argparse.Namespace) -> list[Override]:
-    """Every option of ``run`` that changes the scenario, as overrides of its fields."""
-    out = []
-    if args.seed is not None:
-        out.append(Override("scenario.seed", args.seed, "--seed"))
-    if args.duration is not None:
-        out.append(Override("scenario.duration_s", args.duration, "--duration"))
-    for name, value in args.set:
-        field = "scenario.dt" if name == "dt" else f"params.{name}"
-        out.append(Override(field, value, f"--set {name}"))
-    if args.compensate:
-        out.append(Override("params.compensate_latency", True, "--compensate"))
-    return out + cli_faults(args)
-
-
-def _check_out(path: Path, option: str = "--out") -> None:
-    """Refuse an output path that cannot take a recording, before anything runs."""
-    try:
-        if path.exists() and not path.is_file():
-            raise ScenarioError(f"{option} {path}: not a regular file: give a new file name, e.g. runs/mine.mcap")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.exists():
-            with open(path, "ab"):
-                pass
-        else:
-            with open(path, "xb"):
-                pass
-            path.unlink()
-    except OSError as error:
-        raise ScenarioError(
-            f"{option} {path}: cannot write there ({error.strerror or error}): give a writable file path"
-        ) from None
-
-
-def _check_run_options(args: argparse.Namespace) -> None:
-    if not (math.isfinite(args.speed) and 0 < args.speed <= 1000):
-        raise ScenarioError(f"--speed: must be a number in (0, 1000] (sim seconds per wall second), got {args.speed}")
-    if args.live is not None and not 1 <= args.live <= 65535:
-        raise ScenarioError(f"--live: a TCP port is 1-65535, got {args.live}")
-    if args.netns is not None and not 0 <= args.netns <= 1:
-        raise ScenarioError(f"--netns: the packet loss is a probability in [0, 1], got {args.netns}")
-    for endpoint in args.connect:
-        match = ENDPOINT.match(endpoint)
-        if match is None or (match.group(3) and not 1 <= int(match.group(3)) <= 65535):
-            raise ScenarioError(
-                f"--connect {endpoint!r}: not a Zenoh endpoint: give PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447"
-            )
-    if args.out is not None:
-        _check_out(args.out)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -400,6 +313,7 @@ def _parser() -> argparse.ArgumentParser:
         sub.add_parser(name, help=what[1], add_help=False)
 
     add_keys_parser(sub)
+    add_ctl_parser(sub)
     sub.add_parser("scenarios", help="list the scenarios in scenarios/")
     layout = sub.add_parser("layout", help="write the Foxglove layout (import it in Foxglove's Layout menu)")
     layout.add_argument(
@@ -420,41 +334,29 @@ def _run(args: argparse.Namespace) -> int:
             "--no-record works with --mode inprocess only: a distributed run is "
             "measured from its recording (drop --no-record, or add --mode inprocess)"
         )
-    _check_run_options(args)
+    check_run_options(args)
     scenario = load_scenario(args.scenario, cli_overrides(args))  # one validation, overrides in
-    params = scenario_params(scenario, args.paper_literal)
     try:
-        if args.mode == "inprocess":
-            result = run_scenario(
-                scenario,
-                params,
-                mode=args.mode,
-                out=args.out,
-                record=not args.no_record,
-                paper_literal=args.paper_literal,
-                live_port=args.live,
-                progress=progress_printer(scenario, args.quiet),
-            )
-        else:
-            result = run_distributed(
-                scenario,
-                params,
-                mode=args.mode,
-                out=args.out,
-                connect=args.connect,
-                paper_literal=args.paper_literal,
-                extra_args={
-                    "agent": args.agent_arg,
-                    "recorder": [] if args.live is None else ["--live", str(args.live)],
-                    "world": [*args.world_arg, "--speed", str(args.speed)],
-                },
-                progress=progress_printer(scenario, args.quiet),
-                topology=args.topology,
-                netns_loss=args.netns,
-                secure=not args.insecure,
-                authority=_authority(args),
-                deployment=_deployment(args, scenario),
-            )
+        result = api.run(
+            scenario,
+            mode=args.mode,
+            out=args.out,
+            record=not args.no_record,
+            paper_literal=args.paper_literal,
+            live_port=args.live,
+            progress=progress_printer(scenario, args.quiet),
+            connect=args.connect,
+            extra_args={
+                "agent": args.agent_arg,
+                "recorder": [] if args.live is None else ["--live", str(args.live)],
+                "world": [*args.world_arg, "--speed", str(args.speed)],
+            },
+            topology=args.topology,
+            netns_loss=args.netns,
+            secure=not args.insecure,
+            authority=_authority(args),
+            deployment=_deployment(args, scenario),
+        )
     finally:
         if not args.quiet and sys.stderr.isatty():
             print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
@@ -514,7 +416,7 @@ def _foreign_recording(path: Path, what: str) -> Iterator[None]:
 
 def _report(args: argparse.Namespace) -> int:
     with _foreign_recording(args.recording, "measure"):
-        summary = report(args.recording)
+        summary = api.open(args.recording).summary
     print(json.dumps(summary) if args.json else render_text(summary))
     return EXIT_OK if summary.get("complete") else EXIT_INCOMPLETE
 
@@ -572,6 +474,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _sweep(args)
         if args.command == "keys":
             return keys_command(args)
+        if args.command == "ctl":
+            return ctl_command(args)
         if args.command == "atlas":
             from deploy import atlas
 

@@ -1,0 +1,209 @@
+"""The actions a script (or ``formations ctl``) applies to a running team, as the schedule's messages.
+
+A formation switch and a target move are the team commands a scenario's phases send
+(protocol.messages.TeamCommand), effective on the tick after the one the world holds at;
+kill, freeze, resume and restart are the process faults of its [[process_fault]] tables,
+applied while the world holds before a tick (lockstep) or at once (realtime).  So a live
+action and the same action written into the scenario file are the same message on the same
+tick, and are logged to /events and recorded alike.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from agents.formations import CATALOGUE, validate_team
+from deploy.scenario import PROCESS_ACTIONS, ProcessFault, ScenarioError
+from protocol.messages import Relation, RunConfig, TeamCommand
+
+
+class Target(Protocol):
+    """What a live action acts on: the supervisor of a distributed run, or an in-process run's
+    driver (deploy/live_inprocess.py)."""
+
+    tick: int
+    config: RunConfig
+    commands: int
+
+    def event(self, text: str, level: str = "info") -> None: ...
+
+    def team_command(self, command: TeamCommand) -> None: ...
+
+    def process_fault(self, fault: ProcessFault) -> None: ...
+
+    def has_robot(self, robot: int) -> bool: ...
+
+
+DEFAULT_GAP_M = 0.5
+"""A switch's gap d between bodies when none is given: a [[phase]] table's default."""
+
+
+@dataclass
+class LiveAction:
+    """One action, applied by the supervisor's loop; ``done`` is set once it is (or failed)."""
+
+    done: threading.Event = field(default_factory=threading.Event, init=False)
+    t_s: float | None = field(default=None, init=False)
+    """The sim time it takes effect at."""
+    error: str | None = field(default=None, init=False)
+    on_done: Callable[[LiveAction], None] | None = field(default=None, init=False)
+    """Called once applied (``formations ctl``'s answer)."""
+
+    def apply(self, supervisor: Target) -> None:
+        try:
+            self.t_s = self.perform(supervisor)
+        except Exception as error:  # noqa: BLE001 - reported to the script that asked
+            self.error = str(error)
+        finally:
+            self.done.set()
+            if self.on_done is not None:
+                self.on_done(self)
+
+    def fail(self, error: str) -> None:
+        """Never applied: ``error`` says why."""
+        self.error = error
+        self.done.set()
+        if self.on_done is not None:
+            self.on_done(self)
+
+    def perform(self, supervisor: Target) -> float:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        raise NotImplementedError
+
+
+def _now_tick(supervisor: Target) -> int:
+    return supervisor.tick
+
+
+@dataclass
+class Switch(LiveAction):
+    """A formation switch from the next tick on: the relations a [[phase]] table would give."""
+
+    formation: str = "line"
+    relations: tuple[Relation, ...] = ()
+
+    def perform(self, supervisor: Target) -> float:
+        tick = _now_tick(supervisor) + 1
+        t_s = round(tick * supervisor.config.dt, 9)
+        seq = supervisor.commands + 1
+        supervisor.event(f"live: switch to {self.formation} at t = {t_s:g} s (team command {seq})")
+        supervisor.team_command(
+            TeamCommand(seq=seq, tick=tick, t_s=t_s, formation=self.formation, relations=list(self.relations))
+        )
+        return t_s
+
+    def describe(self) -> str:
+        return f"switch to {self.formation}"
+
+
+@dataclass
+class MoveTarget(LiveAction):
+    """The team's target moved, from the next tick on."""
+
+    x: float = 0.0
+    y: float = 0.0
+
+    def perform(self, supervisor: Target) -> float:
+        xmin, ymin, xmax, ymax = supervisor.config.world.bounds
+        if not (xmin <= self.x <= xmax and ymin <= self.y <= ymax):
+            raise ScenarioError(
+                f"move_target: ({self.x:g}, {self.y:g}) is outside the arena {list(supervisor.config.world.bounds)}"
+            )
+        tick = _now_tick(supervisor) + 1
+        t_s = round(tick * supervisor.config.dt, 9)
+        seq = supervisor.commands + 1
+        supervisor.event(f"live: target to ({self.x:g}, {self.y:g}) at t = {t_s:g} s (team command {seq})")
+        supervisor.team_command(TeamCommand(seq=seq, tick=tick, t_s=t_s, target=(self.x, self.y)))
+        return t_s
+
+    def describe(self) -> str:
+        return f"move the target to ({self.x:g}, {self.y:g})"
+
+
+@dataclass
+class ProcessAction(LiveAction):
+    """kill, freeze, resume or restart a robot's process, as a [[process_fault]] would."""
+
+    robot: int = 0
+    action: str = "kill"
+
+    def perform(self, supervisor: Target) -> float:
+        if self.action not in PROCESS_ACTIONS:
+            raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
+        if not supervisor.has_robot(self.robot):
+            raise ScenarioError(f"no robot {self.robot} in this run")
+        t_s = round(_now_tick(supervisor) * supervisor.config.dt, 9)
+        supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")
+        supervisor.process_fault(ProcessFault(self.robot, t_s, self.action))
+        return t_s
+
+    def describe(self) -> str:
+        return f"{self.action} robot {self.robot}"
+
+
+def formation_relations(
+    formation: str,
+    team: Sequence[int],
+    radius: float,
+    d: float = DEFAULT_GAP_M,
+    **shape: Any,
+) -> tuple[Relation, ...]:
+    """The catalogue's ``formation`` over the robots ``team`` (in that order: the first leads),
+    as a [[phase]] table's ``formation`` gives it for a team of that size; ScenarioError if the
+    formation is unknown or its shape is not one."""
+    if formation not in CATALOGUE:
+        raise ScenarioError(f"unknown formation {formation!r}: one of {', '.join(sorted(CATALOGUE))}")
+    ids = list(team)
+    if len(set(ids)) != len(ids) or not ids:
+        raise ScenarioError(f"switch: the robots must be distinct and at least one, got {ids}")
+    try:
+        relations = CATALOGUE[formation](len(ids), d, radius, **shape)
+        validate_team(relations, {i: radius for i in range(len(ids))})
+    except (TypeError, ValueError) as error:
+        raise ScenarioError(f"switch to {formation}: {error}") from None
+    return tuple(
+        sorted(
+            (
+                Relation(
+                    robot=ids[r.robot],
+                    leader=None if r.leader is None else ids[r.leader],
+                    kind=r.kind,
+                    d=r.d,
+                    theta=r.theta,
+                    side=r.side,
+                )
+                for r in relations
+            ),
+            key=lambda r: r.robot,
+        )
+    )
+
+
+def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radius: float) -> LiveAction:
+    """A live action from its JSON form (``formations ctl``): ``{"action": "kill", "robot": 0}``,
+    ``{"action": "switch", "formation": "line", "robots": [1, 2], "d": 0.5}``,
+    ``{"action": "target", "x": 1.0, "y": 2.0}``; ScenarioError for anything else."""
+    action = request.get("action")
+    try:
+        if action in PROCESS_ACTIONS:
+            return ProcessAction(robot=int(request["robot"]), action=str(action))
+        if action == "switch":
+            team = [int(r) for r in request.get("robots") or robots]
+            d = float(request.get("d", DEFAULT_GAP_M))
+            return Switch(
+                formation=str(request["formation"]),
+                relations=formation_relations(str(request["formation"]), team, radius, d),
+            )
+        if action == "target":
+            return MoveTarget(x=float(request["x"]), y=float(request["y"]))
+    except (KeyError, TypeError, ValueError) as error:
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(f"{action}: a malformed request ({error!r})") from None
+    known = ", ".join([*PROCESS_ACTIONS, "switch", "target"])
+    raise ScenarioError(f"unknown action {action!r}: one of {known}")
