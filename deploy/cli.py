@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.resources
 import json
 import sys
 from collections.abc import Iterator, Sequence
@@ -23,9 +22,9 @@ from deploy.scenario import DEFAULT_SCENARIO, Override, Scenario, ScenarioError,
 from deploy.summary import render_text
 from deploy.supervisor import SupervisorError
 from protocol.faults import FaultRule
+from recording.layout import DEFAULT_ROBOTS, MAX_ROBOTS, layout_text
 from recording.reader import RecordingError
 
-LAYOUT = Path(str(importlib.resources.files("recording") / "layouts" / "formations-layout.json"))
 EXIT_OK = 0
 """A complete run (or report) whose summary says what happened."""
 EXIT_BAD_INPUT = 2
@@ -323,6 +322,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="where to write it (default formations-layout.json; - for stdout)",
     )
+    layout.add_argument(
+        "--robots",
+        type=int,
+        default=DEFAULT_ROBOTS,
+        metavar="N",
+        help=f"one series per robot 0..N-1 in each plot (default {DEFAULT_ROBOTS}; 1..{MAX_ROBOTS})",
+    )
     params = sub.add_parser("params", help="print the parameter table (name, symbol, unit, default)")
     params.add_argument("--markdown", action="store_true", help="as a Markdown table (docs/parameters.md's)")
     return parser
@@ -432,8 +438,10 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _layout(out: Path) -> int:
-    text = LAYOUT.read_text()
+def _layout(out: Path, robots: int) -> int:
+    if not 1 <= robots <= MAX_ROBOTS:
+        raise ScenarioError(f"--robots {robots}: a team has 1 to {MAX_ROBOTS} robots; give the scenario's team size")
+    text = layout_text(robots)
     if str(out) == "-":
         print(text, end="")
         return 0
@@ -486,7 +494,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:24} {load_scenario(name).description}")
             return 0
         if args.command == "layout":
-            return _layout(args.out)
+            return _layout(args.out, args.robots)
         if args.command == "params":
             if args.markdown:
                 print("| name | symbol | unit | default | meaning |\n|---|---|---|---|---|")
