@@ -22,7 +22,7 @@ def report(path: str | Path) -> dict[str, Any]:
         phases = msgspec.json.decode(run["phases"], type=list[PhaseSpec])
     except (KeyError, TypeError, msgspec.DecodeError) as error:
         raise RecordingError(f"{path}: no phases in the run metadata ({error})") from None
-    first, last = recording.publish_span_ns
+    first, last = recording.wall_span_ns
     n = len(config.robots)
     line = timeline(
         recording.ticks(),

@@ -61,7 +61,8 @@ class Recording:
     truths: list[TruthRecord] = field(default_factory=list)
     architectures: list[ArchitectureRecord] = field(default_factory=list)
     complete: bool = False
-    publish_span_ns: tuple[int, int] = (0, 0)
+    wall_span_ns: tuple[int, int] = (0, 0)
+    """The wall clock of the first and the last truth record."""
     last_diag: dict[int, LinkCounters] = field(default_factory=dict)
     """Each robot's last diagnostic counters (what its links saw)."""
     events: list[str] = field(default_factory=list)
@@ -157,7 +158,6 @@ def read_recording(path: str | Path) -> Recording:
     except OSError as error:
         raise RecordingError(f"cannot read {path}: {error.strerror or error}") from None
     result = Recording(path)
-    first, last = 0, 0
     truth_decoder = msgspec.json.Decoder(TruthRecord)
     architecture_decoder = msgspec.json.Decoder(ArchitectureRecord)
     counters_decoder = msgspec.json.Decoder(LinkCounters)
@@ -165,8 +165,6 @@ def read_recording(path: str | Path) -> Recording:
         if isinstance(item, Metadata):
             result.metadata[item.name] = dict(item.metadata)
             continue
-        first = first or item.publish_time
-        last = item.publish_time
         try:
             if item.topic == "/world/truth":
                 result.truths.append(truth_decoder.decode(item.data))
@@ -183,10 +181,10 @@ def read_recording(path: str | Path) -> Recording:
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"
-    result.publish_span_ns = (first, last)
     if not result.truths:
         raise RecordingError(
             f"{path} holds no /world/truth messages: give a recording made by "
             "`formations run` (a file cut off before its first tick has none)"
         )
+    result.wall_span_ns = (result.truths[0].wall_ns, result.truths[-1].wall_ns)
     return result

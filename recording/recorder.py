@@ -11,9 +11,11 @@
   (foxglove.Log), with the schemas the foxglove-sdk message classes carry;
 - metadata: the scenario text, the seed, the faults, package versions, the phases.
 
-Log times are sim time anchored at the run's wall-clock start; publish times
-are the wall clock. The file is flushed (a complete chunk) every second of sim
-time, so a SIGKILL loses at most that; a normal end or a signal finishes it.
+The file is written by foxglove-sdk's compiled MCAP writer (recording/writer.py).
+Log times (and publish times, which that writer sets equal) are sim time anchored
+at the run's wall-clock start; each ``/world/truth`` record carries the wall clock
+of its writing. The file is flushed (a complete chunk) every second of sim time,
+so a SIGKILL loses at most that; a normal end or a signal finishes it.
 """
 
 from __future__ import annotations
@@ -31,7 +33,6 @@ from typing import IO, Any
 
 import msgspec
 from foxglove.messages import FrameTransforms, Log, LogLevel, SceneUpdate
-from mcap.writer import CompressionType, Writer
 
 from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
@@ -46,6 +47,7 @@ from recording.records import (
     map_record,
     truth_record,
 )
+from recording.writer import McapFile
 
 log = logging.getLogger(__name__)
 
@@ -65,13 +67,13 @@ def open_exclusive(path: Path, claimed: bool) -> IO[bytes]:
     empty by recording.paths.claim, as the runner and the supervisor do)."""
     try:
         if claimed:
-            stream = open(path, "r+b")  # noqa: SIM115 - closed in Recorder.close()
+            stream = open(path, "r+b", buffering=0)  # noqa: SIM115 - closed in Recorder.close()
             if os.fstat(stream.fileno()).st_size:
                 stream.close()
                 raise RecordingError(f"{path} is not empty: a recording is claimed as an empty file")
             return stream
         path.parent.mkdir(parents=True, exist_ok=True)
-        return open(path, "xb")  # noqa: SIM115 - closed in Recorder.close()
+        return open(path, "xb", buffering=0)  # noqa: SIM115 - closed in Recorder.close()
     except FileExistsError:
         raise RecordingError(f"{path} exists: give a new file name, or remove the file") from None
     except OSError as error:
@@ -110,10 +112,8 @@ class Recorder:
         self.keys, self.config = keys, config
         self.start_ns = time.time_ns() if start_ns is None else start_ns
         self._stream: IO[bytes] = open_exclusive(self.path, claimed)
-        self.writer = Writer(self._stream, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="attractor-formations")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self.writer = McapFile(self._stream)
+        self._channels: dict[str, Any] = {}
         self.messages = 0
         self.strays = MalformedLog("recorder", lambda text: self.event(self._now, text, LogLevel.Warning, "recorder"))
         """Malformed messages, counted per topic and reported on /events at a bounded rate."""
@@ -148,27 +148,22 @@ class Recorder:
 
     # --- channels ---------------------------------------------------------------
 
-    def _schema(self, name: str, encoding: str, data: bytes) -> int:
-        if name not in self._schemas:
-            self._schemas[name] = self.writer.register_schema(name=name, encoding=encoding, data=data)
-        return self._schemas[name]
-
-    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str) -> int:
-        if topic not in self._channels:
-            schema_id = self._schema(schema_name, schema_encoding, data)
-            self._channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema_id
+    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str) -> Any:
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channels[topic] = self.writer.channel(
+                topic, schema_name, schema_encoding, data, message_encoding
             )
-        return self._channels[topic]
+        return channel
 
-    def _json_channel(self, topic: str, kind: Any) -> int:
+    def _json_channel(self, topic: str, kind: Any) -> Any:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema", json_schema(kind), "json")
         return channel
 
-    def _write(self, channel: int, t_s: float, data: bytes) -> None:
-        self.writer.add_message(channel_id=channel, log_time=self.log_time(t_s), data=data, publish_time=time.time_ns())
+    def _write(self, channel: Any, t_s: float, data: bytes) -> None:
+        channel.log(data, log_time=self.start_ns + round(t_s * 1e9))
         self.messages += 1
 
     def log_time(self, t_s: float) -> int:
@@ -190,8 +185,8 @@ class Recorder:
 
     def _write_metadata(self, scenario_text: str, run_metadata: dict[str, str], faults: dict[str, str]) -> None:
         cfg = self.config
-        self.writer.add_metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
-        self.writer.add_metadata(
+        self.writer.metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
+        self.writer.metadata(
             "run",
             {
                 "run": cfg.run,
@@ -202,8 +197,8 @@ class Recorder:
                 **run_metadata,
             },
         )
-        self.writer.add_metadata("faults", faults)
-        self.writer.add_metadata("versions", package_versions())
+        self.writer.metadata("faults", {"count": str(len(faults)), **faults})
+        self.writer.metadata("versions", package_versions())
 
     def _write_architecture(self, t_s: float, formation: str, relations: Iterable[Any]) -> None:
         record: ArchitectureRecord = architecture_record(t_s, formation, list(relations), list(self.config.robots))
@@ -292,7 +287,7 @@ class Recorder:
                 self._target = command.target
                 self._write_arena(t)
                 self.event(t, f"target moved to ({command.target[0]:.2f}, {command.target[1]:.2f})")
-        record: TruthRecord = truth_record(truth)
+        record: TruthRecord = truth_record(truth, time.time_ns())
         self.write_json("/world/truth", t, record)
         t_ns = self.log_time(t)
         entities = scene.robot_entities(
@@ -313,7 +308,7 @@ class Recorder:
         self.write_foxglove("/scene", t, scene.scene_update(entities))
         self.write_foxglove("/tf", t, scene.transforms(t_ns, truth, self._relations, self._map))
         if second:
-            self.writer.flush()  # type: ignore[no-untyped-call]
+            self.writer.flush()
 
     def close(self) -> None:
         """Finish the file: summary and index written; safe to call twice."""
@@ -321,7 +316,7 @@ class Recorder:
             return
         self.strays.flush()
         self.closed = True
-        self.writer.finish()  # type: ignore[no-untyped-call]
+        self.writer.close()
         self._stream.close()
         if self.live is not None:
             self.live.close()

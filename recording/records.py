@@ -33,6 +33,8 @@ class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
     robots: list[RobotTruth]
     contacts: list[Contact] = []
     malformed: int = 0
+    wall_ns: int = 0
+    """The wall clock (ns since the epoch) when the recorder wrote this record."""
 
 
 class ArchitectureRobot(msgspec.Struct, frozen=True, kw_only=True):
@@ -103,9 +105,14 @@ def world_map(record: MapRecord) -> WorldMap:
     )
 
 
-def truth_record(truth: Truth) -> TruthRecord:
+def truth_record(truth: Truth, wall_ns: int) -> TruthRecord:
     return TruthRecord(
-        tick=truth.tick, t=truth.t_s, robots=truth.robots, contacts=truth.contacts, malformed=truth.malformed
+        tick=truth.tick,
+        t=truth.t_s,
+        robots=truth.robots,
+        contacts=truth.contacts,
+        malformed=truth.malformed,
+        wall_ns=wall_ns,
     )
 
 

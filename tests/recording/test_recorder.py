@@ -366,13 +366,16 @@ def test_log_times_are_sim_time_from_the_wall_clock_start(recorded: Recorded) ->
     assert int(recorded.metadata["run"]["start_ns"]) == first
 
 
-def test_publish_times_are_wall_clock_and_non_decreasing(recorded: Recorded) -> None:
-    publish = [m.publish_time for m in recorded.messages]
-    assert all(a <= b for a, b in zip(publish, publish[1:], strict=False))
-    assert recorded.started_ns <= publish[0]
-    assert publish[-1] <= recorded.finished_ns
-    # a 40 s simulation runs faster than real time: publish and log times differ
-    assert publish[-1] - publish[0] < recorded.messages[-1].log_time - recorded.messages[0].log_time
+def test_truth_records_carry_the_wall_clock_non_decreasing(recorded: Recorded) -> None:
+    truths = [json.loads(m.data) for m in recorded.messages if m.topic == "/world/truth"]
+    wall = [t["wall_ns"] for t in truths]
+    assert all(a <= b for a, b in zip(wall, wall[1:], strict=False))
+    assert recorded.started_ns <= wall[0]
+    assert wall[-1] <= recorded.finished_ns
+    # a 40 s simulation runs faster than real time: the wall clock and sim time differ
+    assert wall[-1] - wall[0] < (truths[-1]["t"] - truths[0]["t"]) * 1e9
+    # foxglove-sdk's writer takes one time per message: the publish time is the log time
+    assert all(m.publish_time == m.log_time for m in recorded.messages)
 
 
 # --- metadata ------------------------------------------------------------------------
@@ -387,7 +390,7 @@ def test_metadata_scenario_run_faults_versions(recorded: Recorded) -> None:
     assert meta["run"]["mode"] == "inprocess"
     assert float(meta["run"]["dt"]) == recorded.scenario.dt
     assert float(meta["run"]["duration_s"]) == DURATION_S
-    assert meta["faults"] == {}
+    assert meta["faults"] == {"count": "0"}
     versions = meta["versions"]
     assert versions["mcap"] == importlib_metadata.version("mcap")
     assert versions["eclipse-zenoh"] == importlib_metadata.version("eclipse-zenoh")
