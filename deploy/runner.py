@@ -28,7 +28,7 @@ from deploy.summary import summarize, timeline
 from protocol.bus import InProcessBus
 from protocol.keys import Keys
 from recording.paths import claim
-from recording.recorder import Recorder
+from recording.sidecar import RecorderProcess
 
 RUNS_DIR = Path("runs")
 
@@ -114,10 +114,10 @@ def run_scenario(
     run = f"{scenario.name}-{scenario.seed}".replace(".", "_")
     keys = Keys(run)
     config = run_config(scenario, run, params, run_metadata(scenario, mode, paper_literal))
-    recorder: Recorder | None = None
+    recorder: RecorderProcess | None = None
     if record:
         out = claim(out or default_out(scenario), suffix_if_taken=out is None)
-        recorder = Recorder(out, keys, config, start_ns=time.time_ns(), live_port=live_port, claimed=True)
+        recorder = RecorderProcess(out, keys, config, start_ns=time.time_ns(), live_port=live_port, claimed=True)
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:

@@ -24,7 +24,6 @@ import json
 import logging
 import os
 import time
-from collections import deque
 from collections.abc import Iterable
 from functools import cache
 from importlib import metadata as importlib_metadata
@@ -127,9 +126,7 @@ class Recorder:
         self._relations = list(config.relations)
         self._target = config.target
         self._ir: dict[int, list[float]] = {}
-        self._trails: dict[int, deque[tuple[float, float]]] = {
-            r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots
-        }
+        self._trails = {r.id: scene.Trail(r.id, int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
         self.live = LiveView(live_port) if live_port is not None else None
@@ -296,13 +293,9 @@ class Recorder:
         second = truth.tick % self._flush_every == 0
         if truth.tick % max(1, self._flush_every // 2) == 0:
             for r in truth.robots:
-                self._trails[r.id].append((r.x, r.y))
-        entities += scene.trail_entities(
-            t_ns,
-            {  # up to the robot's pose now
-                r.id: [*self._trails.get(r.id, ()), (r.x, r.y)] for r in truth.robots
-            },
-        )
+                if r.id in self._trails:
+                    self._trails[r.id].add(r.x, r.y)
+        entities += scene.trail_entities(t_ns, self._trails, truth)
         if second and truth.tick > 0:
             self._write_arena(t)
         self.write_foxglove("/scene", t, scene.scene_update(entities))

@@ -11,7 +11,9 @@ obstacles and the target: at the start, at every change and every second).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
+from functools import cache
 
 from foxglove.messages import (
     ArrowPrimitive,
@@ -54,9 +56,19 @@ def timestamp(t_ns: int) -> Timestamp:
     return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
 
 
+@cache
 def robot_color(robot: int, alpha: float = 1.0) -> Color:
     r, g, b = PALETTE[robot % len(PALETTE)]
     return Color(r=r, g=g, b=b, a=alpha)
+
+
+@cache
+def color(r: float, g: float, b: float, a: float) -> Color:
+    return Color(r=r, g=g, b=b, a=a)
+
+
+FOREVER = Duration(sec=0, nsec=0)
+"""An entity's lifetime: until the next message on its topic replaces it."""
 
 
 def yaw(phi: float) -> Quaternion:
@@ -67,9 +79,8 @@ def pose(x: float, y: float, z: float = 0.0, phi: float = 0.0) -> Pose:
     return Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw(phi))
 
 
-def _entity(t_ns: int, ident: str, **primitives: object) -> SceneEntity:
-    lifetime = Duration(sec=0, nsec=0)
-    return SceneEntity(timestamp=timestamp(t_ns), frame_id=FRAME, id=ident, lifetime=lifetime, **primitives)  # type: ignore[arg-type]
+def _entity(stamp: Timestamp, ident: str, **primitives: object) -> SceneEntity:
+    return SceneEntity(timestamp=stamp, frame_id=FRAME, id=ident, lifetime=FOREVER, **primitives)  # type: ignore[arg-type]
 
 
 def disc(x: float, y: float, radius: float, height: float, color: Color, phi: float = 0.0) -> CylinderPrimitive:
@@ -107,10 +118,11 @@ def map_entities(t_ns: int, world: WorldMap, target: tuple[float, float]) -> lis
     ]
     # a flat gold disc on the ground (no robot has the colour): the bodies stand over it
     target_mark = disc(target[0], target[1], TARGET_RADIUS_M, 0.02, Color(r=1.0, g=0.8, b=0.0, a=1.0))
+    stamp = timestamp(t_ns)
     return [
-        _entity(t_ns, "walls", lines=[walls, *polygons]),
-        _entity(t_ns, "obstacles", cylinders=circles),
-        _entity(t_ns, "target", cylinders=[target_mark]),
+        _entity(stamp, "walls", lines=[walls, *polygons]),
+        _entity(stamp, "obstacles", cylinders=circles),
+        _entity(stamp, "target", cylinders=[target_mark]),
     ]
 
 
@@ -130,6 +142,7 @@ def robot_entities(
     never over it, at any zoom.
     """
     entities = []
+    stamp = timestamp(t_ns)
     where = {r.id: r for r in truth.robots}
     for r in truth.robots:
         radius = radii.get(r.id, 0.1)
@@ -141,7 +154,7 @@ def robot_entities(
             shaft_diameter=radius * 0.25,
             head_length=radius * 0.6,
             head_diameter=radius * 0.6,
-            color=Color(r=0.1, g=0.1, b=0.1, a=alpha),
+            color=color(0.1, 0.1, 0.1, alpha),
         )
         label = TextPrimitive(
             pose=pose(r.x + 1.6 * radius, r.y + 1.6 * radius, 0.15),
@@ -164,13 +177,13 @@ def robot_entities(
                     type=LinePrimitiveLineType.LineList,
                     thickness=0.01,
                     points=rays,
-                    color=Color(r=1.0, g=0.6, b=0.0, a=0.9),
+                    color=color(1.0, 0.6, 0.0, 0.9),
                 )
             ]
             if rays
             else []
         )
-        entities.append(_entity(t_ns, f"robot/{r.id}", cylinders=[body], arrows=[arrow], lines=lines, texts=[label]))
+        entities.append(_entity(stamp, f"robot/{r.id}", cylinders=[body], arrows=[arrow], lines=lines, texts=[label]))
     links = []
     for rel in relations:
         if rel.leader is not None and rel.leader in where and rel.robot in where:
@@ -178,14 +191,14 @@ def robot_entities(
             links += [Point3(x=lead.x, y=lead.y, z=0.02), Point3(x=follower.x, y=follower.y, z=0.02)]
     entities.append(
         _entity(
-            t_ns,
+            stamp,
             "links",
             lines=[
                 LinePrimitive(
                     type=LinePrimitiveLineType.LineList,
                     thickness=0.01,
                     points=links,
-                    color=Color(r=0.4, g=0.4, b=0.9, a=0.6),
+                    color=color(0.4, 0.4, 0.9, 0.6),
                 )
             ]
             if links
@@ -195,23 +208,30 @@ def robot_entities(
     return entities
 
 
-def trail_entities(t_ns: int, trails: dict[int, list[tuple[float, float]]]) -> list[SceneEntity]:
-    return [
-        _entity(
-            t_ns,
-            f"trail/{rid}",
-            lines=[
-                LinePrimitive(
-                    type=LinePrimitiveLineType.LineStrip,
-                    thickness=0.015,
-                    points=[Point3(x=x, y=y, z=0.0) for x, y in points],
-                    color=robot_color(rid, 0.5),
-                )
-            ],
-        )
-        for rid, points in trails.items()
-        if len(points) >= 2
-    ]
+class Trail:
+    """A robot's trail: its pose every half second over the last ``points`` of them."""
+
+    def __init__(self, robot: int, points: int) -> None:
+        self.ident = f"trail/{robot}"
+        self.color = robot_color(robot, 0.5)
+        self.points: deque[Point3] = deque(maxlen=points)
+
+    def add(self, x: float, y: float) -> None:
+        self.points.append(Point3(x=x, y=y, z=0.0))
+
+
+def trail_entities(t_ns: int, trails: Mapping[int, Trail], truth: Truth) -> list[SceneEntity]:
+    """Each robot's trail, drawn up to its pose now."""
+    stamp = timestamp(t_ns)
+    entities = []
+    for r in truth.robots:
+        trail = trails.get(r.id)
+        if trail is None or not trail.points:
+            continue
+        points = [*trail.points, Point3(x=r.x, y=r.y, z=0.0)]
+        line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.015, points=points, color=trail.color)
+        entities.append(_entity(stamp, trail.ident, lines=[line]))
+    return entities
 
 
 def scene_update(entities: list[SceneEntity]) -> SceneUpdate:

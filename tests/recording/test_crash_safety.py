@@ -2,7 +2,8 @@
 Ctrl-C finish the file, a normal end leaves it complete and indexed.
 
 Each test starts ``formations run fig9-diamond-column --mode inprocess`` as its own OS
-process, follows its progress on stderr, signals that PID and reads the file back.
+process, follows its progress on stderr, signals that PID (and, where it says so, the PID of
+its recorder process, recording/sidecar.py) and reads the file back.
 """
 
 from __future__ import annotations
@@ -170,6 +171,49 @@ class Run:
                 pipe.close()
 
 
+def recorder_pid(run: Run, timeout_s: float = START_TIMEOUT_S) -> int:
+    """The PID of the run's recorder process (its one child)."""
+    pid = run.process.pid
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError):
+            children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+            if len(children) == 1:
+                return int(children[0])
+        time.sleep(0.02)
+    raise AssertionError(f"pid {pid} has no single recorder child within {timeout_s} s")
+
+
+def _cpu_ticks(pid: int) -> int | None:
+    """utime + stime of ``pid``, or None once it has exited (gone or a zombie)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return None if fields[0] in ("Z", "X") else int(fields[11]) + int(fields[12])
+
+
+def wait_exited(pid: int, timeout_s: float = EXIT_TIMEOUT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while _cpu_ticks(pid) is not None:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"recorder pid {pid} still running {timeout_s} s on")
+        time.sleep(0.02)
+
+
+def wait_idle(pid: int, timeout_s: float = EXIT_TIMEOUT_S) -> None:
+    """Until ``pid`` uses no CPU for half a second (a recorder that has drained its pipe)."""
+    deadline = time.monotonic() + timeout_s
+    last = _cpu_ticks(pid)
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        now = _cpu_ticks(pid)
+        if now == last:
+            return
+        last = now
+    raise AssertionError(f"recorder pid {pid} still busy {timeout_s} s on")
+
+
 def summary_of(path: Path) -> Summary | None:
     """The file's summary section, or None when it has none (a cut-off file)."""
     with open(path, "rb") as stream:
@@ -219,19 +263,47 @@ def assert_complete(path: Path, run_complete: bool = True) -> dict[str, Any]:
 
 
 def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
+    """SIGKILL of the run: its recorder process gets the end of the pipe and finishes the file."""
     path = tmp_path / "killed.mcap"
     run = Run(path)
     try:
         last_t = run.wait_for(100.0)
+        recorder = recorder_pid(run)
         run.signal(signal.SIGKILL)
         code = run.wait()
         last_t = max(last_t, run.last_t)
+        wait_exited(recorder)
+    finally:
+        run.stop()
+    assert code == -signal.SIGKILL
+    measures = assert_complete(path, run_complete=False)
+    assert measures["ticks"] >= round((last_t - 1.0) / DT), (measures["ticks"], last_t)
+    assert measures["ticks"] < round(LONG_S / DT)
+    assert measures["scenario"] == SCENARIO
+    assert [p["formation"] for p in measures["phases"]] == ["line", "diamond", "column"]
+
+
+def test_sigkill_of_the_run_and_its_recorder_leaves_a_readable_cut_file(tmp_path: Path) -> None:
+    """SIGKILL of the recorder process too: the file is cut at its last flush, a sim second."""
+    path = tmp_path / "killed-both.mcap"
+    run = Run(path)
+    try:
+        run.wait_for(100.0)
+        recorder = recorder_pid(run)
+        run.signal(signal.SIGSTOP)  # the run stops sending; the recorder drains the pipe
+        wait_idle(recorder)
+        last_t = run.last_t
+        os.kill(recorder, signal.SIGKILL)
+        run.signal(signal.SIGKILL)
+        code = run.wait()
+        wait_exited(recorder)
     finally:
         run.stop()
     assert code == -signal.SIGKILL
     assert summary_of(path) is None, "a SIGKILLed writer cannot have written the summary"
     measures = formations_report(path)
     assert measures["complete"] is False
+    assert measures["recording_finished"] is False
     assert measures["ticks"] >= round((last_t - 1.0) / DT), (measures["ticks"], last_t)
     assert measures["ticks"] < round(LONG_S / DT)
     assert measures["scenario"] == SCENARIO
