@@ -28,7 +28,7 @@ from collections.abc import Iterable
 from functools import cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import msgspec
 from foxglove.messages import FrameTransforms, Log, LogLevel, SceneUpdate
@@ -236,22 +236,24 @@ class Recorder:
 
     def _record(self, topic: str, message: Message) -> None:
         """One message on its own JSON channel (the run's configuration is in the metadata)."""
-        if isinstance(message, RunConfig):
+        kind = type(message)  # decoded messages are of the protocol's exact types
+        if kind is RunConfig:
             return
-        if isinstance(message, WorldMap):
-            self.write_json(topic, self._now, map_record(message))
-        else:
-            self.write_json(topic, self._time_of(message), message)
-        if isinstance(message, Sense):
-            self._ir[message.robot] = message.ir_m
-        elif isinstance(message, TeamCommand):
-            self._pending.append(message)
-        elif isinstance(message, WorldMap):
-            self._map = message
+        if kind is WorldMap:
+            self._map = cast(WorldMap, message)
+            self.write_json(topic, self._now, map_record(self._map))
             self._write_arena(self._now)
-        elif isinstance(message, Event):
-            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(message.level, LogLevel.Error)
-            self.event(message.t_s, message.text, level, message.source)
+            return
+        self.write_json(topic, self._time_of(message), message)
+        if kind is Sense:
+            sense = cast(Sense, message)
+            self._ir[sense.robot] = sense.ir_m
+        elif kind is TeamCommand:
+            self._pending.append(cast(TeamCommand, message))
+        elif kind is Event:
+            event = cast(Event, message)
+            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(event.level, LogLevel.Error)
+            self.event(event.t_s, event.text, level, event.source)
 
     _now = 0.0
 

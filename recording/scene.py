@@ -75,19 +75,29 @@ def yaw(phi: float) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(phi / 2), w=math.cos(phi / 2))
 
 
+UPRIGHT = yaw(0.0)
+
+
 def pose(x: float, y: float, z: float = 0.0, phi: float = 0.0) -> Pose:
-    return Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw(phi))
+    return Pose(position=Vector3(x=x, y=y, z=z), orientation=yaw(phi) if phi else UPRIGHT)
+
+
+@cache
+def cylinder_size(radius: float, height: float) -> Vector3:
+    return Vector3(x=2 * radius, y=2 * radius, z=height)
 
 
 def _entity(stamp: Timestamp, ident: str, **primitives: object) -> SceneEntity:
     return SceneEntity(timestamp=stamp, frame_id=FRAME, id=ident, lifetime=FOREVER, **primitives)  # type: ignore[arg-type]
 
 
-def disc(x: float, y: float, radius: float, height: float, color: Color, phi: float = 0.0) -> CylinderPrimitive:
+def disc(
+    x: float, y: float, radius: float, height: float, color: Color, orientation: Quaternion = UPRIGHT
+) -> CylinderPrimitive:
     """An upright cylinder of true ``radius`` standing on z = 0 (both scales 1: a straight side)."""
     return CylinderPrimitive(
-        pose=pose(x, y, height / 2, phi),
-        size=Vector3(x=2 * radius, y=2 * radius, z=height),
+        pose=Pose(position=Vector3(x=x, y=y, z=height / 2), orientation=orientation),
+        size=cylinder_size(radius, height),
         bottom_scale=1.0,
         top_scale=1.0,
         color=color,
@@ -147,9 +157,10 @@ def robot_entities(
     for r in truth.robots:
         radius = radii.get(r.id, 0.1)
         alpha = 1.0 if r.alive else 0.3
-        body = disc(r.x, r.y, radius, 0.1, robot_color(r.id, alpha), r.phi)
+        heading = yaw(r.phi)
+        body = disc(r.x, r.y, radius, 0.1, robot_color(r.id, alpha), heading)
         arrow = ArrowPrimitive(
-            pose=pose(r.x, r.y, 0.12, r.phi),
+            pose=Pose(position=Vector3(x=r.x, y=r.y, z=0.12), orientation=heading),
             shaft_length=radius * 1.4,
             shaft_diameter=radius * 0.25,
             head_length=radius * 0.6,
@@ -167,9 +178,10 @@ def robot_entities(
         for zeta, d in zip(ray_angles, ir.get(r.id, ()), strict=False):
             if d < ir_range:
                 a = r.phi + zeta
+                c, s = math.cos(a), math.sin(a)
                 rays += [
-                    Point3(x=r.x + radius * math.cos(a), y=r.y + radius * math.sin(a), z=0.05),
-                    Point3(x=r.x + (radius + d) * math.cos(a), y=r.y + (radius + d) * math.sin(a), z=0.05),
+                    Point3(x=r.x + radius * c, y=r.y + radius * s, z=0.05),
+                    Point3(x=r.x + (radius + d) * c, y=r.y + (radius + d) * s, z=0.05),
                 ]
         lines = (
             [

@@ -101,8 +101,10 @@ class RecorderProcess:
             text = answer.decode(errors="replace").strip() or f"exit status {self.process.returncode}"
             raise RecordingError(text)
         self._fd = self._pipe.fileno()
-        with contextlib.suppress(OSError):  # a smaller pipe only means more, shorter waits
-            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        set_pipe_size = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux only
+        if set_pipe_size is not None:
+            with contextlib.suppress(OSError):  # a smaller pipe only means more, shorter waits
+                fcntl.fcntl(self._fd, set_pipe_size, PIPE_BYTES)
         self._buffer = bytearray()
         self._key_bytes: dict[str, bytes] = {}
         self._truth_key = keys.truth()
