@@ -91,15 +91,16 @@ class RecorderProcess:
             stdout=subprocess.PIPE,
             start_new_session=True,
         )
-        assert self.process.stdin is not None and self.process.stdout is not None
+        if self.process.stdin is None or self.process.stdout is None:
+            raise RecordingError(f"the recorder process of {self.path} has no pipes")
         self._pipe: IO[bytes] = self.process.stdin
         self._pipe.write(msgspec.json.encode(header) + b"\n")
         self._pipe.flush()
         answer = self.process.stdout.readline()
         if answer != READY:
-            self.process.wait(timeout=EXIT_TIMEOUT_S)
-            text = answer.decode(errors="replace").strip() or f"exit status {self.process.returncode}"
-            raise RecordingError(text)
+            code = self._finish()
+            text = answer.decode(errors="replace").strip()
+            raise RecordingError(text or f"the recorder process of {self.path} exited with status {code}")
         self._fd = self._pipe.fileno()
         set_pipe_size = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux only
         if set_pipe_size is not None:
@@ -136,9 +137,10 @@ class RecorderProcess:
             while view:
                 view = view[os.write(self._fd, view) :]
         except BrokenPipeError:
-            self.process.wait(timeout=EXIT_TIMEOUT_S)
+            self.closed = True
+            code = self._finish()
             raise RecordingError(
-                f"the recorder process of {self.path} exited with status {self.process.returncode}"
+                f"the recorder process of {self.path} exited with status {code}"
                 " (its message is above): the file holds what it wrote before"
             ) from None
         finally:
@@ -149,17 +151,20 @@ class RecorderProcess:
         """Send the rest, let the child finish the file and wait for it; safe to call twice."""
         if self.closed:
             return
+        self._send()
         self.closed = True
-        try:
-            self._send()
-        finally:
-            with contextlib.suppress(BrokenPipeError):
-                self._pipe.close()
-            code = self.process.wait(timeout=EXIT_TIMEOUT_S)
-            assert self.process.stdout is not None
-            self.process.stdout.close()
+        code = self._finish()
         if code != 0:
             raise RecordingError(f"the recorder process of {self.path} exited with status {code}")
+
+    def _finish(self) -> int:
+        """Close the pipe (the child's EOF) and wait for the child: its exit status."""
+        with contextlib.suppress(BrokenPipeError):
+            self._pipe.close()
+        code = self.process.wait(timeout=EXIT_TIMEOUT_S)
+        if self.process.stdout is not None:
+            self.process.stdout.close()
+        return code
 
 
 def serve(source: IO[bytes], answer: IO[bytes]) -> int:
