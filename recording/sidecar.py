@@ -101,6 +101,7 @@ class RecorderProcess:
             code = self._finish()
             text = answer.decode(errors="replace").strip()
             raise RecordingError(text or f"the recorder process of {self.path} exited with status {code}")
+        self.process.stdout.close()  # the child's later output goes to stderr
         self._fd = self._pipe.fileno()
         set_pipe_size = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux only
         if set_pipe_size is not None:
@@ -162,7 +163,7 @@ class RecorderProcess:
         with contextlib.suppress(BrokenPipeError):
             self._pipe.close()
         code = self.process.wait(timeout=EXIT_TIMEOUT_S)
-        if self.process.stdout is not None:
+        if self.process.stdout is not None and not self.process.stdout.closed:
             self.process.stdout.close()
         return code
 
@@ -188,6 +189,7 @@ def serve(source: IO[bytes], answer: IO[bytes]) -> int:
         return 2
     answer.write(READY)
     answer.flush()
+    os.dup2(2, answer.fileno())  # anything printed later goes to stderr, never into the pipe
     try:
         while len(head := source.read(FRAME.size)) == FRAME.size:
             key_length, payload_length = FRAME.unpack(head)
