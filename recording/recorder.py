@@ -30,6 +30,7 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import IO, Any, cast
 
+import foxglove
 import msgspec
 from foxglove.messages import FrameTransforms, Log, LogLevel, SceneUpdate
 
@@ -112,7 +113,7 @@ class Recorder:
         self.start_ns = time.time_ns() if start_ns is None else start_ns
         self._stream: IO[bytes] = open_exclusive(self.path, claimed)
         self.writer = McapFile(self._stream)
-        self._channels: dict[str, Any] = {}
+        self._channels: dict[str, foxglove.Channel] = {}
         self.messages = 0
         self.strays = MalformedLog("recorder", lambda text: self.event(self._now, text, LogLevel.Warning, "recorder"))
         """Malformed messages, counted per topic and reported on /events at a bounded rate."""
@@ -145,7 +146,9 @@ class Recorder:
 
     # --- channels ---------------------------------------------------------------
 
-    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str) -> Any:
+    def _channel(
+        self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str
+    ) -> foxglove.Channel:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channels[topic] = self.writer.channel(
@@ -153,13 +156,13 @@ class Recorder:
             )
         return channel
 
-    def _json_channel(self, topic: str, kind: Any) -> Any:
+    def _json_channel(self, topic: str, kind: Any) -> foxglove.Channel:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema", json_schema(kind), "json")
         return channel
 
-    def _write(self, channel: Any, t_s: float, data: bytes) -> None:
+    def _write(self, channel: foxglove.Channel, t_s: float, data: bytes) -> None:
         channel.log(data, log_time=self.start_ns + round(t_s * 1e9))
         self.messages += 1
 
