@@ -19,7 +19,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from protocol.messages import RunConfig
-from recording.records import ArchitectureRecord, TruthRecord
+from recording.records import ArchitectureRecord, TruthRecord, WallClock
 
 
 class LinkCounters(msgspec.Struct):
@@ -158,7 +158,9 @@ def read_recording(path: str | Path) -> Recording:
     except OSError as error:
         raise RecordingError(f"cannot read {path}: {error.strerror or error}") from None
     result = Recording(path)
-    truth_decoder = msgspec.json.Decoder(TruthRecord)
+    truth_decoder = msgspec.json.Decoder(TruthRecord)  # the wall clock left out: truths compare
+    wall_decoder = msgspec.json.Decoder(WallClock)
+    walls: list[bytes] = []  # the first and the last truth's data
     architecture_decoder = msgspec.json.Decoder(ArchitectureRecord)
     counters_decoder = msgspec.json.Decoder(LinkCounters)
     for item in iter_messages(path):
@@ -168,6 +170,7 @@ def read_recording(path: str | Path) -> Recording:
         try:
             if item.topic == "/world/truth":
                 result.truths.append(truth_decoder.decode(item.data))
+                walls[1:] = [item.data]
             elif item.topic == "/team/architecture":
                 result.architectures.append(architecture_decoder.decode(item.data))
             elif item.topic.endswith("/diag"):
@@ -186,5 +189,12 @@ def read_recording(path: str | Path) -> Recording:
             f"{path} holds no /world/truth messages: give a recording made by "
             "`formations run` (a file cut off before its first tick has none)"
         )
-    result.wall_span_ns = (result.truths[0].wall_ns, result.truths[-1].wall_ns)
+    try:
+        first, last = (wall_decoder.decode(data).wall_ns for data in (walls[0], walls[-1]))
+    except msgspec.DecodeError as error:
+        raise RecordingError(
+            f"{path}: its /world/truth wall_ns is not this project's ({error}): "
+            "give a recording made by `formations run`"
+        ) from None
+    result.wall_span_ns = (first, last)
     return result

@@ -42,8 +42,9 @@ from recording import scene, schemas
 from recording.reader import RecordingError
 from recording.records import (
     ArchitectureRecord,
-    TruthRecord,
+    RecordedTruth,
     architecture_record,
+    event_record,
     map_record,
     truth_record,
 )
@@ -247,16 +248,18 @@ class Recorder:
             self.write_json(topic, self._now, map_record(self._map))
             self._write_arena(self._now)
             return
+        if kind is Event:
+            event = cast(Event, message)
+            self.write_json(topic, event.t_s, event_record(event, time.time_ns()))
+            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(event.level, LogLevel.Error)
+            self.event(event.t_s, event.text, level, event.source)
+            return
         self.write_json(topic, self._time_of(message), message)
         if kind is Sense:
             sense = cast(Sense, message)
             self._ir[sense.robot] = sense.ir_m
         elif kind is TeamCommand:
             self._pending.append(cast(TeamCommand, message))
-        elif kind is Event:
-            event = cast(Event, message)
-            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(event.level, LogLevel.Error)
-            self.event(event.t_s, event.text, level, event.source)
 
     _now = 0.0
 
@@ -289,7 +292,7 @@ class Recorder:
                 self._target = command.target
                 self._write_arena(t)
                 self.event(t, f"target moved to ({command.target[0]:.2f}, {command.target[1]:.2f})")
-        record: TruthRecord = truth_record(truth, time.time_ns())
+        record: RecordedTruth = truth_record(truth, time.time_ns())
         self.write_json("/world/truth", t, record)
         t_ns = self.log_time(t)
         entities = scene.robot_entities(

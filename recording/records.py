@@ -1,4 +1,5 @@
-"""The recorder's own JSON channels: ``/world/truth``, ``/team/architecture`` and ``/world/map``.
+"""The recorder's own JSON records: ``/world/truth``, ``/team/architecture``, ``/world/map``, and
+the events with the wall clock of their writing.
 
 Their shapes are what a viewer's Plot and Raw Messages panels can address by
 message path (``/world/truth.robots[:]{id==1}.v``): objects and arrays of
@@ -13,6 +14,7 @@ import msgspec
 
 from protocol.messages import (
     Contact,
+    Event,
     Finite,
     NonNegative,
     Positive,
@@ -33,8 +35,32 @@ class TruthRecord(msgspec.Struct, frozen=True, kw_only=True):
     robots: list[RobotTruth]
     contacts: list[Contact] = []
     malformed: int = 0
+
+
+class RecordedTruth(TruthRecord, frozen=True, kw_only=True):
+    """What ``/world/truth`` carries: the truth record and the wall clock of its writing."""
+
+    wall_ns: int
+    """ns since the epoch when the recorder wrote the record."""
+
+
+class RecordedEvent(Event, frozen=True, kw_only=True):
+    """What an event channel (``/run/event``, ``/robot/<id>/event``) carries: the event and
+    the wall clock of its writing (a lockstep run that waits on a lost agent stays at one
+    sim time while the wall clock runs)."""
+
+    wall_ns: int
+    """ns since the epoch when the recorder wrote the record."""
+
+
+def event_record(event: Event, wall_ns: int) -> RecordedEvent:
+    return RecordedEvent(**msgspec.structs.asdict(event), wall_ns=wall_ns)
+
+
+class WallClock(msgspec.Struct, frozen=True, kw_only=True):
+    """The wall clock of a ``/world/truth`` record (0: a file without it)."""
+
     wall_ns: int = 0
-    """The wall clock (ns since the epoch) when the recorder wrote this record."""
 
 
 class ArchitectureRobot(msgspec.Struct, frozen=True, kw_only=True):
@@ -105,8 +131,8 @@ def world_map(record: MapRecord) -> WorldMap:
     )
 
 
-def truth_record(truth: Truth, wall_ns: int) -> TruthRecord:
-    return TruthRecord(
+def truth_record(truth: Truth, wall_ns: int) -> RecordedTruth:
+    return RecordedTruth(
         tick=truth.tick,
         t=truth.t_s,
         robots=truth.robots,

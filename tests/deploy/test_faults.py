@@ -40,12 +40,18 @@ def _diags(path: Path, robot: int) -> list[Diag]:
 
 
 def _events(path: Path) -> list[tuple[float, int, str]]:
-    """(sim time, wall publish time ns, text) of every /events line (decoded from protobuf)."""
+    """(sim time, wall clock ns, text) of every /events line (decoded from protobuf); the wall
+    clock is the ``wall_ns`` of the same event on its JSON channel (0 for the recorder's own
+    lines, the fault marks and the switches, which have none)."""
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
     out = []
+    walls: dict[str, list[int]] = {}
     cls = None
     for m in iter_messages(path):
+        if isinstance(m, RecordedMessage) and m.topic.endswith("/event"):
+            event = json.loads(m.data)
+            walls.setdefault(event["text"], []).append(event["wall_ns"])
         if isinstance(m, RecordedMessage) and m.topic == "/events":
             if cls is None:
                 assert m.schema is not None
@@ -55,7 +61,8 @@ def _events(path: Path) -> list[tuple[float, int, str]]:
                     pool.Add(f)
                 cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.Log"))
             log = cls.FromString(m.data)
-            out.append((0.0, m.publish_time, log.message, m.log_time))
+            wall = walls[log.message].pop(0) if walls.get(log.message) else 0
+            out.append((0.0, wall, log.message, m.log_time))
     start = min(e[3] for e in out)
     return [((e[3] - start) / 1e9, e[1], e[2]) for e in out]
 

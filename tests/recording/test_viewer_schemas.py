@@ -41,11 +41,11 @@ from protocol.messages import (
 )
 from recording import schemas
 from recording.recorder import Recorder
-from recording.records import ArchitectureRecord, MapRecord, TruthRecord, map_record, world_map
+from recording.records import ArchitectureRecord, MapRecord, RecordedTruth, map_record, world_map
 
 PAPER_SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("fig*.toml"))
 RECORDED_TYPES = [t for t in MESSAGE_TYPES if t not in (RunConfig, WorldMap)] + [
-    TruthRecord,
+    RecordedTruth,
     ArchitectureRecord,
     MapRecord,
 ]
