@@ -1,7 +1,7 @@
 """The recorder of an in-process run, in a child process fed through a pipe.
 
 The run's loop only frames each message's key and payload and writes them to
-the pipe (a few microseconds a tick); decoding, transcoding, the 3D scene and
+the pipe (8 us a tick with 6 robots); decoding, transcoding, the 3D scene and
 the MCAP file (recording/recorder.py) run in the child, on another core. The
 pipe keeps the messages in order, so the file is the one an in-thread recorder
 would write.
@@ -9,8 +9,9 @@ would write.
 The run sends what it has buffered once every sim second, right after the
 world's truth of the tick at which the child flushes the file (so what the
 child has received is on disk after its flush), and whenever ``BUFFER_BYTES``
-are waiting; the pipe is enlarged
-to ``PIPE_BYTES`` so that a second of a large team fits without blocking.
+are waiting; the pipe is enlarged to ``PIPE_BYTES`` so that a second of a large
+team fits without blocking. A child that falls behind by a full pipe holds the
+run back: nothing is dropped.
 
 Crash safety: the child finishes the file when the pipe closes, which is at the
 end of the run and also when the run's process dies, even by SIGKILL: what is
