@@ -19,7 +19,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from protocol.messages import RunConfig
-from recording.records import ArchitectureRecord, TruthRecord
+from recording.records import ArchitectureRecord, TruthRecord, WallClock
 
 
 class LinkCounters(msgspec.Struct):
@@ -61,7 +61,8 @@ class Recording:
     truths: list[TruthRecord] = field(default_factory=list)
     architectures: list[ArchitectureRecord] = field(default_factory=list)
     complete: bool = False
-    publish_span_ns: tuple[int, int] = (0, 0)
+    wall_span_ns: tuple[int, int] = (0, 0)
+    """The wall clock of the first and the last truth record."""
     last_diag: dict[int, LinkCounters] = field(default_factory=dict)
     """Each robot's last diagnostic counters (what its links saw)."""
     events: list[str] = field(default_factory=list)
@@ -157,19 +158,19 @@ def read_recording(path: str | Path) -> Recording:
     except OSError as error:
         raise RecordingError(f"cannot read {path}: {error.strerror or error}") from None
     result = Recording(path)
-    first, last = 0, 0
-    truth_decoder = msgspec.json.Decoder(TruthRecord)
+    truth_decoder = msgspec.json.Decoder(TruthRecord)  # the wall clock left out: truths compare
+    wall_decoder = msgspec.json.Decoder(WallClock)
+    walls: list[bytes] = []  # the first and the last truth's data
     architecture_decoder = msgspec.json.Decoder(ArchitectureRecord)
     counters_decoder = msgspec.json.Decoder(LinkCounters)
     for item in iter_messages(path):
         if isinstance(item, Metadata):
             result.metadata[item.name] = dict(item.metadata)
             continue
-        first = first or item.publish_time
-        last = item.publish_time
         try:
             if item.topic == "/world/truth":
                 result.truths.append(truth_decoder.decode(item.data))
+                walls[1:] = [item.data]
             elif item.topic == "/team/architecture":
                 result.architectures.append(architecture_decoder.decode(item.data))
             elif item.topic.endswith("/diag"):
@@ -183,10 +184,17 @@ def read_recording(path: str | Path) -> Recording:
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"
-    result.publish_span_ns = (first, last)
     if not result.truths:
         raise RecordingError(
             f"{path} holds no /world/truth messages: give a recording made by "
             "`formations run` (a file cut off before its first tick has none)"
         )
+    try:
+        first, last = (wall_decoder.decode(data).wall_ns for data in (walls[0], walls[-1]))
+    except msgspec.DecodeError as error:
+        raise RecordingError(
+            f"{path}: its /world/truth wall_ns is not this project's ({error}): "
+            "give a recording made by `formations run`"
+        ) from None
+    result.wall_span_ns = (first, last)
     return result

@@ -11,9 +11,11 @@
   (foxglove.Log), with the schemas the foxglove-sdk message classes carry;
 - metadata: the scenario text, the seed, the faults, package versions, the phases.
 
-Log times are sim time anchored at the run's wall-clock start; publish times
-are the wall clock. The file is flushed (a complete chunk) every second of sim
-time, so a SIGKILL loses at most that; a normal end or a signal finishes it.
+The file is written by foxglove-sdk's compiled MCAP writer (recording/writer.py).
+Log times (and publish times, which that writer sets equal) are sim time anchored
+at the run's wall-clock start; each ``/world/truth`` record carries the wall clock
+of its writing. The file is flushed (a complete chunk) every second of sim time,
+so a SIGKILL loses at most that; a normal end or a signal finishes it.
 """
 
 from __future__ import annotations
@@ -22,16 +24,15 @@ import json
 import logging
 import os
 import time
-from collections import deque
 from collections.abc import Iterable
 from functools import cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
+import foxglove
 import msgspec
 from foxglove.messages import FrameTransforms, Log, LogLevel, SceneUpdate
-from mcap.writer import CompressionType, Writer
 
 from protocol.codec import CodecError, decode_any
 from protocol.keys import Keys
@@ -41,11 +42,13 @@ from recording import scene, schemas
 from recording.reader import RecordingError
 from recording.records import (
     ArchitectureRecord,
-    TruthRecord,
+    RecordedTruth,
     architecture_record,
+    event_record,
     map_record,
     truth_record,
 )
+from recording.writer import McapFile
 
 log = logging.getLogger(__name__)
 
@@ -65,13 +68,13 @@ def open_exclusive(path: Path, claimed: bool) -> IO[bytes]:
     empty by recording.paths.claim, as the runner and the supervisor do)."""
     try:
         if claimed:
-            stream = open(path, "r+b")  # noqa: SIM115 - closed in Recorder.close()
+            stream = open(path, "r+b", buffering=0)  # noqa: SIM115 - closed in Recorder.close()
             if os.fstat(stream.fileno()).st_size:
                 stream.close()
                 raise RecordingError(f"{path} is not empty: a recording is claimed as an empty file")
             return stream
         path.parent.mkdir(parents=True, exist_ok=True)
-        return open(path, "xb")  # noqa: SIM115 - closed in Recorder.close()
+        return open(path, "xb", buffering=0)  # noqa: SIM115 - closed in Recorder.close()
     except FileExistsError:
         raise RecordingError(f"{path} exists: give a new file name, or remove the file") from None
     except OSError as error:
@@ -110,10 +113,8 @@ class Recorder:
         self.keys, self.config = keys, config
         self.start_ns = time.time_ns() if start_ns is None else start_ns
         self._stream: IO[bytes] = open_exclusive(self.path, claimed)
-        self.writer = Writer(self._stream, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="attractor-formations")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self.writer = McapFile(self._stream)
+        self._channels: dict[str, foxglove.Channel] = {}
         self.messages = 0
         self.strays = MalformedLog("recorder", lambda text: self.event(self._now, text, LogLevel.Warning, "recorder"))
         """Malformed messages, counted per topic and reported on /events at a bounded rate."""
@@ -127,9 +128,7 @@ class Recorder:
         self._relations = list(config.relations)
         self._target = config.target
         self._ir: dict[int, list[float]] = {}
-        self._trails: dict[int, deque[tuple[float, float]]] = {
-            r.id: deque(maxlen=int(TRAIL_S * 2)) for r in config.robots
-        }
+        self._trails = {r.id: scene.Trail(r.id, int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
         self.live = LiveView(live_port) if live_port is not None else None
@@ -148,27 +147,24 @@ class Recorder:
 
     # --- channels ---------------------------------------------------------------
 
-    def _schema(self, name: str, encoding: str, data: bytes) -> int:
-        if name not in self._schemas:
-            self._schemas[name] = self.writer.register_schema(name=name, encoding=encoding, data=data)
-        return self._schemas[name]
-
-    def _channel(self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str) -> int:
-        if topic not in self._channels:
-            schema_id = self._schema(schema_name, schema_encoding, data)
-            self._channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema_id
+    def _channel(
+        self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str
+    ) -> foxglove.Channel:
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channels[topic] = self.writer.channel(
+                topic, schema_name, schema_encoding, data, message_encoding
             )
-        return self._channels[topic]
+        return channel
 
-    def _json_channel(self, topic: str, kind: Any) -> int:
+    def _json_channel(self, topic: str, kind: Any) -> foxglove.Channel:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, f"formations.{kind.__name__}", "jsonschema", json_schema(kind), "json")
         return channel
 
-    def _write(self, channel: int, t_s: float, data: bytes) -> None:
-        self.writer.add_message(channel_id=channel, log_time=self.log_time(t_s), data=data, publish_time=time.time_ns())
+    def _write(self, channel: foxglove.Channel, t_s: float, data: bytes) -> None:
+        channel.log(data, log_time=self.start_ns + round(t_s * 1e9))
         self.messages += 1
 
     def log_time(self, t_s: float) -> int:
@@ -190,8 +186,8 @@ class Recorder:
 
     def _write_metadata(self, scenario_text: str, run_metadata: dict[str, str], faults: dict[str, str]) -> None:
         cfg = self.config
-        self.writer.add_metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
-        self.writer.add_metadata(
+        self.writer.metadata("scenario", {"name": cfg.scenario, "text": scenario_text})
+        self.writer.metadata(
             "run",
             {
                 "run": cfg.run,
@@ -202,8 +198,8 @@ class Recorder:
                 **run_metadata,
             },
         )
-        self.writer.add_metadata("faults", faults)
-        self.writer.add_metadata("versions", package_versions())
+        self.writer.metadata("faults", {"count": str(len(faults)), **faults})
+        self.writer.metadata("versions", package_versions())
 
     def _write_architecture(self, t_s: float, formation: str, relations: Iterable[Any]) -> None:
         record: ArchitectureRecord = architecture_record(t_s, formation, list(relations), list(self.config.robots))
@@ -244,22 +240,26 @@ class Recorder:
 
     def _record(self, topic: str, message: Message) -> None:
         """One message on its own JSON channel (the run's configuration is in the metadata)."""
-        if isinstance(message, RunConfig):
+        kind = type(message)  # decoded messages are of the protocol's exact types
+        if kind is RunConfig:
             return
-        if isinstance(message, WorldMap):
-            self.write_json(topic, self._now, map_record(message))
-        else:
-            self.write_json(topic, self._time_of(message), message)
-        if isinstance(message, Sense):
-            self._ir[message.robot] = message.ir_m
-        elif isinstance(message, TeamCommand):
-            self._pending.append(message)
-        elif isinstance(message, WorldMap):
-            self._map = message
+        if kind is WorldMap:
+            self._map = cast(WorldMap, message)
+            self.write_json(topic, self._now, map_record(self._map))
             self._write_arena(self._now)
-        elif isinstance(message, Event):
-            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(message.level, LogLevel.Error)
-            self.event(message.t_s, message.text, level, message.source)
+            return
+        if kind is Event:
+            event = cast(Event, message)
+            self.write_json(topic, event.t_s, event_record(event, time.time_ns()))
+            level = {"info": LogLevel.Info, "warning": LogLevel.Warning}.get(event.level, LogLevel.Error)
+            self.event(event.t_s, event.text, level, event.source)
+            return
+        self.write_json(topic, self._time_of(message), message)
+        if kind is Sense:
+            sense = cast(Sense, message)
+            self._ir[sense.robot] = sense.ir_m
+        elif kind is TeamCommand:
+            self._pending.append(cast(TeamCommand, message))
 
     _now = 0.0
 
@@ -292,7 +292,7 @@ class Recorder:
                 self._target = command.target
                 self._write_arena(t)
                 self.event(t, f"target moved to ({command.target[0]:.2f}, {command.target[1]:.2f})")
-        record: TruthRecord = truth_record(truth)
+        record: RecordedTruth = truth_record(truth, time.time_ns())
         self.write_json("/world/truth", t, record)
         t_ns = self.log_time(t)
         entities = scene.robot_entities(
@@ -301,19 +301,15 @@ class Recorder:
         second = truth.tick % self._flush_every == 0
         if truth.tick % max(1, self._flush_every // 2) == 0:
             for r in truth.robots:
-                self._trails[r.id].append((r.x, r.y))
-        entities += scene.trail_entities(
-            t_ns,
-            {  # up to the robot's pose now
-                r.id: [*self._trails.get(r.id, ()), (r.x, r.y)] for r in truth.robots
-            },
-        )
+                if r.id in self._trails:
+                    self._trails[r.id].add(r.x, r.y)
+        entities += scene.trail_entities(t_ns, self._trails, truth)
         if second and truth.tick > 0:
             self._write_arena(t)
         self.write_foxglove("/scene", t, scene.scene_update(entities))
         self.write_foxglove("/tf", t, scene.transforms(t_ns, truth, self._relations, self._map))
         if second:
-            self.writer.flush()  # type: ignore[no-untyped-call]
+            self.writer.flush()
 
     def close(self) -> None:
         """Finish the file: summary and index written; safe to call twice."""
@@ -321,7 +317,7 @@ class Recorder:
             return
         self.strays.flush()
         self.closed = True
-        self.writer.finish()  # type: ignore[no-untyped-call]
+        self.writer.close()
         self._stream.close()
         if self.live is not None:
             self.live.close()
