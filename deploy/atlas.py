@@ -1,5 +1,7 @@
 """``formations atlas``: families of generated cases, run in parallel in-process.
 
+The cases run on local worker processes or on a Dask cluster (deploy/cluster.py).
+
 Each case is a scenario written as TOML from (atlas seed, family, index) and
 run with deploy.runner.run_scenario, corrected and, with ``compare``, under
 --paper-literal.  The deadline of every phase comes from its geometry
@@ -15,7 +17,6 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from agents.formations import CATALOGUE, validate_team
+from deploy.cluster import ClusterError, PointError, run_points
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import Scenario, parse_scenario, place
@@ -311,10 +313,11 @@ def run_atlas(
     compensate: bool = False,
     quiet: bool = False,
     partial: Path | None = None,
+    cluster: str | None = None,
 ) -> list[Outcome]:
-    """Run every case under every variant in ``jobs`` worker processes, with progress;
-    each outcome is appended to the CSV ``partial`` as it arrives (an interrupted atlas
-    keeps what it ran)."""
+    """Run every case under every variant in ``jobs`` worker processes or on ``cluster``
+    (deploy/cluster.py), with progress; each outcome is appended to the CSV ``partial`` as
+    it arrives (an interrupted atlas keeps what it ran)."""
     todo = [(c, v) for c in atlas for v in variants]
     outcomes: list[Outcome] = []
     started = time.perf_counter()
@@ -325,14 +328,9 @@ def run_atlas(
         stream = open(partial, "w", newline="")  # noqa: SIM115 (closed below)
         writer = csv.DictWriter(stream, fieldnames=[f for f in Outcome.__dataclass_fields__])
         writer.writeheader()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(run_case, c, v, faults, compensate) for c, v in todo]
-        named = {future: f"{c.name} ({v})" for future, (c, v) in zip(futures, todo, strict=True)}
-        for done, future in enumerate(as_completed(futures), 1):
-            try:
-                outcome = future.result()
-            except Exception as error:
-                raise RuntimeError(f"atlas case {named[future]} raised {error!r}") from error
+    calls = [(c, v, faults, compensate) for c, v in todo]
+    try:
+        for done, (_, outcome) in enumerate(run_points(run_case, calls, cluster, jobs), 1):
             outcomes.append(outcome)
             if stream is not None:
                 writer.writerow(asdict(outcome))
@@ -347,8 +345,12 @@ def run_atlas(
                     file=sys.stderr,
                     flush=True,
                 )
-    if stream is not None:
-        stream.close()
+    except PointError as error:
+        case, variant = todo[error.index]
+        raise RuntimeError(f"atlas case {case.name} ({variant}) raised {error.__cause__!r}") from error.__cause__
+    finally:
+        if stream is not None:
+            stream.close()
     if not quiet:
         print(file=sys.stderr)
     outcomes.sort(key=lambda o: (FAMILIES.index(o.family), o.case, o.variant))
@@ -579,15 +581,20 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
     out = args.out or Path("runs") / f"atlas-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     atlas = make_atlas(args.families, args.cases, args.seed, args.box, args.density, args.max_team)
     variants = ["corrected", "literal"] if args.compare else ["corrected"]
-    outcomes = run_atlas(
-        atlas,
-        variants,
-        args.jobs or min(2, os.cpu_count() or 1),
-        faults,
-        args.compensate,
-        args.quiet,
-        out / "atlas.csv",
-    )
+    try:
+        outcomes = run_atlas(
+            atlas,
+            variants,
+            args.jobs or min(2, os.cpu_count() or 1),
+            faults,
+            args.compensate,
+            args.quiet,
+            out / "atlas.csv",
+            args.cluster,
+        )
+    except ClusterError as error:
+        print(f"formations atlas: {error}", file=sys.stderr)
+        return 2
     faults_text = ", ".join(f"latency {f.latency:g}, drop {f.drop:g}" for f in faults) or "none"
     header = (
         f"Atlas seed {args.seed}: {args.cases} cases per family, box {args.box:g} m, "

@@ -13,6 +13,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from agents.params import parameter_table
+from deploy.cluster import ClusterError
 from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
 from deploy.netns import NetnsError
@@ -88,7 +89,16 @@ def _sweep(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
     outcomes, csv_path, pngs = sweep(
-        args.scenario, args.latency, args.drop, args.seeds, compensation, out, args.jobs, args.quiet
+        args.scenario,
+        args.latency,
+        args.drop,
+        args.seeds,
+        compensation,
+        out,
+        args.jobs,
+        args.quiet,
+        args.cluster,
+        args.mode,
     )
     print(render_table(outcomes))
     print(f"{len(outcomes)} runs: {out}/ ({csv_path.name}, {', '.join(p.name for p in pngs)})")
@@ -355,6 +365,18 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    sw.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
+        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
+    )
+    sw.add_argument(
+        "--mode",
+        choices=["inprocess", "lockstep"],
+        default="inprocess",
+        help="inprocess (default) or lockstep: one OS process per robot over Zenoh",
+    )
 
     at = sub.add_parser(
         "atlas",
@@ -386,6 +408,12 @@ def _parser() -> argparse.ArgumentParser:
     at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
     at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
     at.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    at.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
+        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
+    )
     at.add_argument(
         "--table",
         type=Path,
@@ -592,7 +620,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
-    except (ScenarioError, RecordingError, KeysError) as error:
+    except (ScenarioError, RecordingError, KeysError, ClusterError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # e.g. `formations run --json | head`

@@ -1,9 +1,11 @@
 """``formations sweep``: a grid of fault levels x seeds x compensation, run in parallel.
 
-Each point of the grid is one in-process lockstep run (deterministic: the
-same point gives the same result anywhere) recorded to its own MCAP; the
-results go to a CSV and to PNG plots of settling time, steady-state error,
-collisions and message statistics against the fault level.
+Each point of the grid is one lockstep run, in-process or with one OS process
+per robot (deterministic: the same point gives the same result anywhere),
+recorded to its own MCAP; the points run on local worker processes or on a
+Dask cluster (deploy/cluster.py); the results go to a CSV and to PNG plots of
+settling time, steady-state error, collisions and message statistics against
+the fault level.
 """
 
 from __future__ import annotations
@@ -11,18 +13,18 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from deploy.cluster import PointError, parse_local, run_points
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario
+from deploy.supervisor import run_distributed
 from protocol.faults import FaultRule
 
 
@@ -57,8 +59,12 @@ class Outcome:
     mcap: str
 
 
-def run_point(scenario_name: str, point: Point, out_dir: str) -> Outcome:
-    """One run of the grid (in a worker process)."""
+MODES = ("inprocess", "lockstep")
+"""inprocess: the whole team in the worker's process; lockstep: one OS process per robot."""
+
+
+def run_point(scenario_name: str, point: Point, out_dir: str, mode: str = "inprocess") -> Outcome:
+    """One run of the grid (in a worker process), in ``mode`` (MODES)."""
     scenario = load_scenario(scenario_name)
     faults = (FaultRule(drop=point.drop, latency=point.latency),) if (point.drop or point.latency) else ()
     scenario = replace(scenario, seed=point.seed, faults=scenario.faults + faults)
@@ -67,7 +73,10 @@ def run_point(scenario_name: str, point: Point, out_dir: str) -> Outcome:
         f"{scenario.name}-lat{point.latency:g}-drop{point.drop:g}-"
         f"seed{point.seed}-{'comp' if point.compensate else 'raw'}.mcap"
     )
-    summary = run_scenario(scenario, params, out=out).summary
+    if mode == "inprocess":
+        summary = run_scenario(scenario, params, out=out).summary
+    else:
+        summary = run_distributed(scenario, params, mode=mode, out=out).summary
     phases = summary["phases"]
     settled = [p["settling_s"] for p in phases if p["settling_s"] is not None]
     steady = [p["steady_error_m"] for p in phases]
@@ -109,18 +118,24 @@ def sweep(
     out_dir: Path,
     jobs: int | None = None,
     quiet: bool = False,
+    cluster: str | None = None,
+    mode: str = "inprocess",
 ) -> tuple[list[Outcome], Path, list[Path]]:
-    """Run the grid; write the CSV and the plots; return (outcomes, csv path, png paths)."""
+    """Run the grid on ``jobs`` local processes or on ``cluster`` (deploy/cluster.py);
+    write the CSV and the plots; return (outcomes, csv path, png paths)."""
     load_scenario(scenario_name)  # fail early on a bad name
     out_dir.mkdir(parents=True, exist_ok=True)
     points = grid(latencies, drops, seeds, compensation)
-    jobs = jobs or os.cpu_count() or 1
     outcomes: list[Outcome] = []
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(run_point, scenario_name, p, str(out_dir)) for p in points]
-        for done, future in enumerate(as_completed(futures), 1):
-            outcomes.append(future.result())
+    # a remote worker writes where the same absolute path is (a file system the workers share)
+    remote = cluster is not None and parse_local(cluster) is None
+    folder = str(out_dir.resolve() if remote else out_dir)
+    name = str(Path(scenario_name).resolve()) if remote and Path(scenario_name).is_file() else scenario_name
+    calls = [(name, p, folder, mode) for p in points]
+    try:
+        for done, (_, outcome) in enumerate(run_points(run_point, calls, cluster, jobs), 1):
+            outcomes.append(outcome)
             if not quiet:
                 elapsed = time.perf_counter() - started
                 eta = elapsed / done * (len(points) - done)
@@ -130,6 +145,8 @@ def sweep(
                     file=sys.stderr,
                     flush=True,
                 )
+    except PointError as error:
+        raise RuntimeError(f"sweep point {points[error.index]} raised {error.__cause__!r}") from error.__cause__
     if not quiet:
         print(file=sys.stderr)
     outcomes.sort(key=lambda o: (o.compensate, o.latency, o.drop, o.seed))
