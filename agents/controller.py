@@ -7,8 +7,9 @@ samples go in; the turn rate and the next path velocity come out.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
@@ -159,27 +160,42 @@ def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np
     return result
 
 
-def teammate_places(
-    obs: Observation, relation: Relation, team: Sequence[tuple[Relation, float]]
-) -> list[tuple[float, float, float]]:
+Followers = Mapping[int, Sequence[tuple[Relation, float]]]
+"""(relation, radius) of the followers in formation of each leader: correction C8's view of the team."""
+
+NO_FOLLOWERS: Followers = MappingProxyType({})
+
+
+def followers_by_leader(
+    team: Iterable[Relation], radii: Mapping[int, float]
+) -> dict[int, tuple[tuple[Relation, float], ...]]:
+    """Group the team's followers in formation (a leader and a kind) by their leader, once per
+    team change, so that a tick's C8 looks at a leader's followers only, not at the whole team."""
+    grouped: dict[int, list[tuple[Relation, float]]] = {}
+    for mate in team:
+        if mate.kind is not None and mate.leader is not None:
+            grouped.setdefault(mate.leader, []).append((mate, radii[mate.robot]))
+    return {leader: tuple(mates) for leader, mates in grouped.items()}
+
+
+def teammate_places(obs: Observation, relation: Relation, followers: Followers) -> list[tuple[float, float, float]]:
     """(x, y, R) of the desired places this robot can place: those of the team-mates that
     share its leader (from the leader's pose) and of its own followers (from its own pose)."""
     j = obs.leader
     places = []
-    for mate, radius in team:
-        if mate.robot == relation.robot or mate.kind is None or mate.leader is None:
-            continue
-        if j is not None and mate.leader == relation.leader:
-            places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
-        elif mate.leader == relation.robot:
-            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
+    if j is not None and relation.leader is not None:
+        for mate, radius in followers.get(relation.leader, ()):
+            if mate.robot != relation.robot:
+                places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
+    for mate, radius in followers.get(relation.robot, ()):
+        places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
     return places
 
 
 def teammate_mask(
     obs: Observation,
     relation: Relation,
-    team: Sequence[tuple[Relation, float]],
+    followers: Followers,
     sensors: SensorModel,
     p: Params,
 ) -> NDArray[np.bool_]:
@@ -196,7 +212,7 @@ def teammate_mask(
     if j is None:
         return cleared
     px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
-    for x_k, y_k, r_k in teammate_places(obs, relation, team):
+    for x_k, y_k, r_k in teammate_places(obs, relation, followers):
         if dyn.segment_distance(x_k, y_k, obs.x, obs.y, px, py) < obs.radius + r_k:
             continue  # the team-mate's place is in the way
         predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets, x_k, y_k, r_k)
@@ -211,11 +227,11 @@ def decide(
     p: Params,
     xi_heading: float,
     xi_velocity: float,
-    team: Sequence[tuple[Relation, float]] = (),
+    followers: Followers = NO_FOLLOWERS,
 ) -> Decision:
     """Heading dynamics (eq. 14) and path-velocity dynamics (eq. 15) for one tick.
 
-    ``team`` lists (relation, radius) of every robot: correction C8 uses it.
+    ``followers``: the team's followers by leader (``followers_by_leader``), for correction C8.
     """
     sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
     masked = 0
@@ -238,7 +254,7 @@ def decide(
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
     cleared = (
-        teammate_mask(obs, relation, team, sensors, p)
+        teammate_mask(obs, relation, followers, sensors, p)
         if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
         else None
     )

@@ -27,7 +27,7 @@ import msgspec
 import numpy as np
 from msgspec.structs import replace
 
-from agents.controller import Decision, LeaderState, Observation, decide
+from agents.controller import Decision, LeaderState, Observation, decide, followers_by_leader
 from agents.formations import relation_after_losses
 from agents.params import Params
 from agents.sensing import SensorModel, sensor_model
@@ -75,10 +75,12 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     timeout; ``heard`` the tick each watched leader was last heard at;
     ``improvised`` leaders taken on by the loss policy whose link has brought
     nothing yet (not waited for: what they sent before it was opened never
-    comes); ``links`` the leaders this robot listens to.
+    comes); ``links`` the leaders this robot listens to; ``followers`` the team's followers
+    by leader with their radii (``followers_by_leader``), rebuilt whenever ``team`` changes.
     """
 
     team: Mapping[int, Relation]
+    followers: Mapping[int, tuple[tuple[Relation, float], ...]]
     v: float = 0.0
     links: Mapping[int, LeaderLink[State]] = msgspec.field(default_factory=dict)
     link_stats: LinkStats = msgspec.field(default_factory=LinkStats)
@@ -120,7 +122,8 @@ class StepDiag:
 
 def initial_state(config: RunConfig, p: AgentParams) -> AgentState:
     """Before tick 0: the run's relations, at rest, listening to the assigned leader."""
-    state = AgentState(team={r.robot: r for r in config.relations})
+    team = {r.robot: r for r in config.relations}
+    state = AgentState(team=team, followers=followers_by_leader(team.values(), p.radii))
     return follow(state, relation(state, p).leader, p)
 
 
@@ -186,7 +189,13 @@ def apply_commands(state: AgentState, tick: int, p: AgentParams) -> AgentState:
         for r in command.relations or []:
             team[r.robot] = r
         command_seq = max(command_seq, command.seq)
-    state = replace(state, team=team, command_seq=command_seq, pending=tuple(c for c in state.pending if c.tick > tick))
+    state = replace(
+        state,
+        team=team,
+        followers=followers_by_leader(team.values(), p.radii),
+        command_seq=command_seq,
+        pending=tuple(c for c in state.pending if c.tick > tick),
+    )
     state = follow(state, effective_relation(state, p).leader, p)
     wanted = wanted_leaders(state, p)
     return replace(state, links={j: link for j, link in state.links.items() if j in wanted})
@@ -323,7 +332,7 @@ def agent_step(
         p.params,
         float(xi_heading),
         float(xi_velocity),
-        [(r, p.radii[r.robot]) for r in state.team.values()],
+        state.followers,
     )
     diag = StepDiag(decision, effective, state.v, age, event)
     state = replace(state, v=decision.v_next)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.controller import LeaderState, Observation, SensorModel, decide
+from agents.controller import LeaderState, Observation, SensorModel, decide, followers_by_leader
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
 from protocol.messages import Relation, SensorSpec
@@ -151,8 +151,9 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     ir = predicted_disc_readings(x, 0.0, phi, 0.1, sensors.offsets, *mate, 0.1)
     ir = np.minimum(ir, sensors.range_m)
     obs = Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir, target=None, leader=leader)
-    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}), 0.0, 0.0, team)
-    corrected = decide(obs, relation, sensors, p, 0.0, 0.0, team)
+    followers = followers_by_leader((r for r, _ in team), {r.robot: radius for r, radius in team})
+    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}), 0.0, 0.0, followers)
+    corrected = decide(obs, relation, sensors, p, 0.0, 0.0, followers)
     assert without.regime == "obstacle" and without.v_d < 0.21  # d_min / T_2c,obs: about v_j
     # formation speed v_j + 0.14 / T_2c (eq. 17 with C5): it closes on its place
     assert corrected.regime == "formation" and math.isclose(corrected.v_d, 0.27, abs_tol=0.01)
@@ -169,7 +170,7 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
         p,
         0.0,
         0.0,
-        on_path,
+        followers_by_leader((r for r, _ in on_path), {r.robot: radius for r, radius in on_path}),
     )
     assert blocked.regime == "obstacle"
 
