@@ -442,7 +442,7 @@ def plot(rows: Sequence[Row], world: Sequence[tuple[int, int, Figure]], path: Pa
     ax_shared.set_ylabel("us per tick")
     ax_shared.set_yscale("log")
     ax_cost.set_ylabel("us per tick")
-    ax_cost.set_ylim(bottom=0)
+    ax_cost.set_yscale("log")
     ax_msgs.set_title(f"robot {ROBOT}'s agent: traffic per tick (0 obstacles; the same with any)")
     ax_msgs.set_ylabel("messages / subscriptions")
     ax_msgs.set_ylim(0, 4)

@@ -76,7 +76,8 @@ def run_point(scenario_name: str, point: Point, out_dir: str, mode: str = "inpro
     if mode == "inprocess":
         summary = run_scenario(scenario, params, out=out).summary
     else:
-        summary = run_distributed(scenario, params, mode=mode, out=out).summary
+        # the sweep's progress line is its report: the supervisor's per-process lines stay out
+        summary = run_distributed(scenario, params, mode=mode, out=out, announce=lambda text: None).summary
     phases = summary["phases"]
     settled = [p["settling_s"] for p in phases if p["settling_s"] is not None]
     steady = [p["steady_error_m"] for p in phases]

@@ -132,6 +132,12 @@ def test_lockstep_points_run_on_a_separate_dask_worker(tmp_path: Path, capsys: p
             stderr=open(tmp_path / "worker.log", "wb"),  # noqa: SIM115 (the process holds it)
             env=env,
         )
+        from dask.distributed import Client
+
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(1, timeout=30)
+            daemonic = client.run(lambda: __import__("multiprocessing").current_process().daemon)
+        assert list(daemonic.values()) == [True], "the worker must be daemonic, as Dask's default"
         argv = [COLUMN_4, "--latency", "0", "--drop", "0,0.2", "--seeds", "1", "--quiet"]
         assert main(["sweep", *argv, "--mode", "lockstep", "--cluster", address, "--out", str(tmp_path / "w")]) == 0
         assert main(["sweep", *argv, "--out", str(tmp_path / "i")]) == 0
