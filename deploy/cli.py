@@ -346,9 +346,10 @@ def _parser() -> argparse.ArgumentParser:
     sw = sub.add_parser(
         "sweep",
         help="run a grid of link-fault levels and plot the outcome",
-        description="Run SCENARIO in-process (deterministic) for every latency x "
-        "drop x seed (x compensation), in parallel; write one MCAP per "
-        "run, sweep.csv and PNG plots.",
+        description="Run SCENARIO in lockstep (deterministic: in-process, or one process per "
+        "robot with --mode lockstep) for every latency x drop x seed (x compensation), in "
+        "parallel on local processes or a Dask cluster (--cluster); write one MCAP per run, "
+        "sweep.csv and PNG plots.",
     )
     sw.add_argument("scenario", help="a scenario name or file")
     sw.add_argument(
