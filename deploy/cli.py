@@ -11,6 +11,7 @@ from pathlib import Path
 
 from agents.params import parameter_table
 from deploy import api
+from deploy.cluster import ClusterError
 from deploy.ctl import add_ctl_parser, ctl_command
 from deploy.deployment import Deployment, load_deployment
 from deploy.keys_cli import add_keys_parser, keys_command
@@ -82,7 +83,16 @@ def _sweep(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"sweep-{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     compensation = {"off": [False], "on": [True], "both": [False, True]}[args.compensate]
     outcomes, csv_path, pngs = sweep(
-        args.scenario, args.latency, args.drop, args.seeds, compensation, out, args.jobs, args.quiet
+        args.scenario,
+        args.latency,
+        args.drop,
+        args.seeds,
+        compensation,
+        out,
+        args.jobs,
+        args.quiet,
+        args.cluster,
+        args.mode,
     )
     print(render_table(outcomes))
     print(f"{len(outcomes)} runs: {out}/ ({csv_path.name}, {', '.join(p.name for p in pngs)})")
@@ -248,9 +258,10 @@ def _parser() -> argparse.ArgumentParser:
     sw = sub.add_parser(
         "sweep",
         help="run a grid of link-fault levels and plot the outcome",
-        description="Run SCENARIO in-process (deterministic) for every latency x "
-        "drop x seed (x compensation), in parallel; write one MCAP per "
-        "run, sweep.csv and PNG plots.",
+        description="Run SCENARIO in lockstep (deterministic: in-process, or one process per "
+        "robot with --mode lockstep) for every latency x drop x seed (x compensation), in "
+        "parallel on local processes or a Dask cluster (--cluster); write one MCAP per run, "
+        "sweep.csv and PNG plots.",
     )
     sw.add_argument("scenario", help="a scenario name or file")
     sw.add_argument(
@@ -267,6 +278,18 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    sw.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
+        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
+    )
+    sw.add_argument(
+        "--mode",
+        choices=["inprocess", "lockstep"],
+        default="inprocess",
+        help="inprocess (default) or lockstep: one OS process per robot over Zenoh",
+    )
 
     at = sub.add_parser(
         "atlas",
@@ -298,6 +321,12 @@ def _parser() -> argparse.ArgumentParser:
     at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
     at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
     at.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    at.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
+        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
+    )
     at.add_argument(
         "--table",
         type=Path,
@@ -504,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(f"{name:28} {symbol:12} {unit:9} {default:>20}  {doc}")
             return 0
-    except (ScenarioError, RecordingError, KeysError) as error:
+    except (ScenarioError, RecordingError, KeysError, ClusterError) as error:
         print(f"formations: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # e.g. `formations run --json | head`

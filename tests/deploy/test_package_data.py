@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from deploy.cli import main
-from recording.layout import LAYOUT
 from deploy.scenario import SCENARIO_DIR, load_scenario, paper_scenarios
+from recording.layout import LAYOUT
 
 
 def test_the_scenarios_come_from_the_scenarios_package() -> None:
