@@ -22,6 +22,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import ExitStack
 from typing import Any, TypeVar
 
+from deploy.children import die_with_parent
+
 T = TypeVar("T")
 
 CONNECT_TIMEOUT_S = 5.0
@@ -86,10 +88,17 @@ def run_points(
     jobs = jobs or os.cpu_count() or 1
     with ExitStack() as stack:
         if cluster is None:
-            pool = stack.enter_context(ProcessPoolExecutor(max_workers=jobs))
-            futures = {pool.submit(fn, *args): k for k, args in enumerate(calls)}
-            for future in as_completed(futures):
-                yield futures[future], _result(future.result, futures[future])
+            # workers die with this process (PR_SET_PDEATHSIG) and are out of the terminal's
+            # process group: a Ctrl-C or SIGTERM stops the command, and with it every worker
+            pool = ProcessPoolExecutor(max_workers=jobs, initializer=die_with_parent)
+            try:
+                futures = {pool.submit(fn, *args): k for k, args in enumerate(calls)}
+                for future in as_completed(futures):
+                    yield futures[future], _result(future.result, futures[future])
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
             return
         from dask.distributed import as_completed as dask_completed
 
