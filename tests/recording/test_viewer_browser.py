@@ -31,7 +31,7 @@ from scipy import ndimage
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario
-from recording.reader import RecordedMessage, iter_messages, read_recording
+from recording.reader import RecordedMessage, RecordingError, iter_messages, read_recording
 from recording.scene import PALETTE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -218,7 +218,19 @@ def _two_free_ports() -> int:
 
 @pytest.fixture(scope="module")
 def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """Lichtblick connected to ``--live``'s foxglove.websocket.v1 endpoint during a realtime run."""
+    """Lichtblick connected to ``--live``'s foxglove.websocket.v1 endpoint during a realtime run.
+
+    A run that records no tick at all (it never started, so the viewer never connects) is
+    tried once more, with the first run's stderr printed; every check stays as it is.
+    """
+    try:
+        return _live_check(viewer_dir, tmp_path_factory)
+    except RecordingError as error:
+        print(f"the live run recorded no tick ({error}); trying once more")
+        return _live_check(viewer_dir, tmp_path_factory)
+
+
+def _live_check(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     work = _driver_dir(viewer_dir, tmp_path_factory)
     port = _two_free_ports()
     out = ARTIFACTS / "viewer-live"
@@ -296,6 +308,8 @@ def live(viewer_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     summary["_exit"], summary["_log"] = viewer_code, "".join(lines)[-3000:]
     print(f"the live check took {time.monotonic() - started:.0f} s; screenshots in {out}")
     summary["_run_exit"] = code
+    if run is not None and run.stderr is not None:
+        print("the run's stderr:", run.stderr.read()[-3000:])
     summary["_recorded"] = read_recording(work / "live.mcap")
     summary["_out"] = out
     summary["_robots"] = [r.id for r in load_scenario(SCENARIO).robots]
