@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import Any
 
 from agents.params import Params
-from deploy.live_actions import LiveAction, MoveTarget, ProcessAction, Switch, formation_relations
+from deploy.live_actions import Actions, LiveAction
 from deploy.pki import Authority
 from deploy.report import report
 from deploy.results import Result, from_recording
@@ -33,7 +32,7 @@ ACTION_TIMEOUT_S = 60.0
 (a restart starts a whole process)."""
 
 
-class LiveRun:
+class LiveRun(Actions):
     """A running team, driven from this thread; a context manager (``formations.start``)."""
 
     def __init__(
@@ -237,36 +236,6 @@ class LiveRun:
             raise SupervisorError(f"{action.describe()}: {action.error}")
         assert action.t_s is not None
         return action.t_s
-
-    def switch(self, formation: str, robots: Sequence[int] | None = None, d: float = 0.5, **shape: Any) -> float:
-        """Switch the team (or ``robots``, in that order: the first leads) to a catalogue
-        formation from the next tick on; ``shape``: its side, theta or order. Returns the
-        sim time it takes effect at."""
-        team = list(robots) if robots is not None else [r.id for r in self.scenario.robots]
-        radius = self.scenario.robots[0].radius
-        return self._act(
-            Switch(formation=formation, relations=formation_relations(formation, team, radius, d, **shape))
-        )
-
-    def move_target(self, x: float, y: float) -> float:
-        """Move the team leader's target to (x, y) from the next tick on."""
-        return self._act(MoveTarget(x=x, y=y))
-
-    def kill(self, robot: int) -> float:
-        """SIGKILL robot ``robot``'s process, before the tick the world holds at."""
-        return self._act(ProcessAction(robot=robot, action="kill"))
-
-    def freeze(self, robot: int) -> float:
-        """SIGSTOP robot ``robot``'s process."""
-        return self._act(ProcessAction(robot=robot, action="freeze"))
-
-    def resume(self, robot: int) -> float:
-        """SIGCONT a frozen robot's process."""
-        return self._act(ProcessAction(robot=robot, action="resume"))
-
-    def restart(self, robot: int) -> float:
-        """Kill robot ``robot``'s process if it runs and start a new one."""
-        return self._act(ProcessAction(robot=robot, action="restart"))
 
     def __repr__(self) -> str:
         return f"LiveRun({self.scenario.name!r}, mode={self.mode!r}, tick={self.tick}, out={str(self.out)!r})"

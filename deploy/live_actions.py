@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from agents.formations import CATALOGUE, validate_team
-from deploy.scenario import PROCESS_ACTIONS, ProcessFault, ScenarioError
+from deploy.scenario import PROCESS_ACTIONS, ProcessFault, Scenario, ScenarioError
 from protocol.messages import Relation, RunConfig, TeamCommand
 
 
@@ -207,3 +207,41 @@ def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radiu
         raise ScenarioError(f"{action}: a malformed request ({error!r})") from None
     known = ", ".join([*PROCESS_ACTIONS, "switch", "target"])
     raise ScenarioError(f"unknown action {action!r}: one of {known}")
+
+
+class Actions:
+    """The live actions of a driven run, each one ``LiveAction`` handed to ``_act``, which
+    applies it and returns the sim time it takes effect at."""
+
+    scenario: Scenario
+
+    def _act(self, action: LiveAction) -> float:
+        raise NotImplementedError
+
+    def switch(self, formation: str, robots: Sequence[int] | None = None, d: float = 0.5, **shape: Any) -> float:
+        """Switch the team (or ``robots``, in that order: the first leads) to a catalogue
+        formation from the next tick on; ``shape``: its side, theta or order. Returns the
+        sim time it takes effect at."""
+        team = list(robots) if robots is not None else [r.id for r in self.scenario.robots]
+        relations = formation_relations(formation, team, self.scenario.robots[0].radius, d, **shape)
+        return self._act(Switch(formation=formation, relations=relations))
+
+    def move_target(self, x: float, y: float) -> float:
+        """Move the team leader's target to (x, y) from the next tick on."""
+        return self._act(MoveTarget(x=x, y=y))
+
+    def kill(self, robot: int) -> float:
+        """SIGKILL robot ``robot``'s process, before the tick the world holds at."""
+        return self._act(ProcessAction(robot=robot, action="kill"))
+
+    def freeze(self, robot: int) -> float:
+        """SIGSTOP robot ``robot``'s process (refused in-process: a SupervisorError)."""
+        return self._act(ProcessAction(robot=robot, action="freeze"))
+
+    def resume(self, robot: int) -> float:
+        """SIGCONT a frozen robot's process (refused in-process)."""
+        return self._act(ProcessAction(robot=robot, action="resume"))
+
+    def restart(self, robot: int) -> float:
+        """Kill robot ``robot``'s process if it runs and start a new one (refused in-process)."""
+        return self._act(ProcessAction(robot=robot, action="restart"))

@@ -17,7 +17,7 @@ from types import TracebackType
 
 from agents.params import Params
 from deploy.inprocess import InProcessTeam
-from deploy.live_actions import LiveAction, MoveTarget, ProcessAction, Switch, formation_relations
+from deploy.live_actions import Actions, LiveAction
 from deploy.results import Result, from_recording
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, run_scenario
@@ -30,7 +30,7 @@ from recording.paths import claim
 ACTION_TIMEOUT_S = 60.0
 
 
-class InProcessLiveRun:
+class InProcessLiveRun(Actions):
     """A running in-process team, driven from this thread (``formations.start(mode="inprocess")``)."""
 
     def __init__(
@@ -186,29 +186,6 @@ class InProcessLiveRun:
             raise SupervisorError(f"{action.describe()}: {action.error}")
         assert action.t_s is not None
         return action.t_s
-
-    def switch(self, formation: str, robots: list[int] | None = None, d: float = 0.5, **shape: object) -> float:
-        team = list(robots) if robots is not None else [r.id for r in self.scenario.robots]
-        relations = formation_relations(formation, team, self.scenario.robots[0].radius, d, **shape)
-        return self._act(Switch(formation=formation, relations=relations))
-
-    def move_target(self, x: float, y: float) -> float:
-        return self._act(MoveTarget(x=x, y=y))
-
-    def kill(self, robot: int) -> float:
-        return self._act(ProcessAction(robot=robot, action="kill"))
-
-    def freeze(self, robot: int) -> float:
-        """Refused: a freeze is for separate processes (SupervisorError)."""
-        return self._act(ProcessAction(robot=robot, action="freeze"))
-
-    def resume(self, robot: int) -> float:
-        """Refused, as ``freeze``."""
-        return self._act(ProcessAction(robot=robot, action="resume"))
-
-    def restart(self, robot: int) -> float:
-        """Refused, as ``freeze``."""
-        return self._act(ProcessAction(robot=robot, action="restart"))
 
     def finish(self) -> Result:
         if self._result is not None:
