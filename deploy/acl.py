@@ -13,8 +13,9 @@ Ingress, per role:
   ``alive/robot/*``, queries ``run/config``.
 - ``world`` puts ``world/tick``, ``world/truth``, ``world/map``, ``world/event``, ``robot/*/sense`` and
   ``run/control`` (its hold and its end), declares ``alive/world``; it subscribes
-  to ``robot/*/cmd``, ``team/command``, ``run/control``.
-- ``recorder`` declares ``alive/recorder`` and subscribes to everything of the run.
+  to ``robot/*/cmd``, ``team/command``, ``run/control``, ``recorder/progress``.
+- ``recorder`` puts ``recorder/progress``, declares ``alive/recorder`` and subscribes to
+  everything of the run.
 - ``ctl`` (``formations ctl``, with the identity the supervisor makes for it) queries
   ``run/ctl`` and does nothing else; the supervisor answers it.
 - ``supervisor`` is the run's router: it forwards what the others may say, and
@@ -92,13 +93,18 @@ def world_rules(keys: Keys, robots: Sequence[int]) -> list[dict[str, Any]]:
             [keys.tick(), keys.truth(), keys.world_map(), keys.control(), keys.world_event(), *map(keys.sense, robots)],
         ),
         _rule("world-token", ["liveliness_token"], [keys.alive("world")]),
-        _rule("world-hears", ["declare_subscriber"], [keys.cmd_all(), keys.team_command(), keys.control()]),
+        _rule(
+            "world-hears",
+            ["declare_subscriber"],
+            [keys.cmd_all(), keys.team_command(), keys.control(), keys.progress()],
+        ),
         *_common(keys, "world"),
     ]
 
 
 def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
     return [
+        _rule("recorder-says", ["put"], [keys.progress()]),
         _rule("recorder-token", ["liveliness_token"], [keys.alive("recorder")]),
         _rule("recorder-hears", ["declare_subscriber"], [keys.everything()]),
         *_common(keys, "recorder"),
@@ -125,6 +131,7 @@ def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
         keys.control(),
         keys.event(),
         keys.world_event(),
+        keys.progress(),
         keys.alive("world"),
         keys.alive("recorder"),
         *per_robot,

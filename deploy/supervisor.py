@@ -60,11 +60,11 @@ MANUAL_START_TIMEOUT_S = 900.0
 """A deployment with manual hosts: the user starts their processes by hand."""
 
 
-RECORDER_IDLE = ("--idle",)
-"""In lockstep the recorder runs under SCHED_IDLE: it is on no tick's critical path and catches
-up between ticks (+6 % ticks/s for 6 robots at nice 10, +5 % more under SCHED_IDLE). Not in
-realtime: niced, a 64-robot run lost 4 whole ticks (likely a starved recorder's full queue
-blocking its publishers)."""
+RECORDER_NICE = ("--nice", "10")
+"""In lockstep the recorder runs at nice 10: it is on no tick's critical path while it keeps
+within the world's window (world/process.py RECORDER_WINDOW), and catches up between ticks.
+Not SCHED_IDLE: beside other CPU-bound work that policy starves it for seconds, and the
+window then stalls the run. Not in realtime: niced, a 64-robot run lost 4 whole ticks."""
 
 
 class Supervisor:
@@ -235,7 +235,7 @@ class Supervisor:
                 "--claimed",
                 "--start-ns",
                 str(time.time_ns()),
-                *(RECORDER_IDLE if self.mode == "lockstep" else ()),
+                *(RECORDER_NICE if self.mode == "lockstep" else ()),
             ],
         )
         if self.topology != "peer":  # (a peer goes live only once linked to all the others)

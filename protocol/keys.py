@@ -53,6 +53,11 @@ class Keys:
     def truth(self) -> str:
         return f"{self.prefix}/world/truth"
 
+    def progress(self) -> str:
+        """The recorder's progress: a ``WorldTick`` of the latest truth it has written (the
+        world of a lockstep run keeps within a window of it)."""
+        return f"{self.prefix}/recorder/progress"
+
     def world_map(self) -> str:
         return f"{self.prefix}/world/map"
 

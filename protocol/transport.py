@@ -131,11 +131,17 @@ def mesh_peers(args: argparse.Namespace, robots: int) -> int:
     return robots + 1 if args.zmode == "peer" else 0
 
 
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+def config_from_args(args: argparse.Namespace, lease_ms: int = DEFAULT_LEASE_MS) -> zenoh.Config:
     """The process's Config; a missing or unreadable ``--keys`` directory exits with status 2."""
     try:
         return zenoh_config(
-            args.zmode, args.connect, args.listen, args.zconfig, gossip=args.gossip, identity=args.identity
+            args.zmode,
+            args.connect,
+            args.listen,
+            args.zconfig,
+            lease_ms=lease_ms,
+            gossip=args.gossip,
+            identity=args.identity,
         )
     except ValueError as error:
         print(f"formations: {error}", file=sys.stderr)

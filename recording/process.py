@@ -2,7 +2,11 @@
 
 Subscribes to ``formations/<run>/**`` and writes the same MCAP as the
 in-process recorder; finishes the file when the world announces the end,
-and on SIGTERM or Ctrl-C.
+and on SIGTERM or Ctrl-C.  Every PROGRESS_EVERY ticks it publishes the latest
+truth it has written on ``recorder/progress``: a lockstep world keeps within a
+window of it (world/process.py), so a recorder starved of CPU slows the run
+rather than losing truths.  Its session's lease is RECORDER_LEASE_MS: the others
+keep their links to it through a stall of that long.
 """
 
 from __future__ import annotations
@@ -16,15 +20,23 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from protocol.codec import CodecError, decode
+from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, RunConfig
+from protocol.messages import Control, RunConfig, WorldTick
 from protocol.transport import add_transport_arguments, config_from_args, mesh_peers, stop_on_signals
 from protocol.zenoh_bus import ZenohBus
 from recording.reader import RecordingError
 from recording.recorder import Recorder
 
 log = logging.getLogger("recorder")
+
+PROGRESS_EVERY = 10
+"""Ticks between two progress messages (and the last truth of the run)."""
+
+RECORDER_LEASE_MS = 30_000
+"""The recorder's zenoh lease: how long the others keep their links to it when it says
+nothing (a recorder starved of CPU, or stopped, for a few seconds keeps every link and
+every truth; with the 1 s lease of the others it lost them)."""
 
 GRACE_S = 0.3
 """After the world's last truth, how long the last agents' messages may still arrive."""
@@ -80,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.nice(args.nice)
     keys = Keys(args.run)
     done = stop_on_signals()
-    bus = ZenohBus(config_from_args(args))
+    bus = ZenohBus(config_from_args(args, lease_ms=RECORDER_LEASE_MS))
     recorder: Recorder | None = None
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
@@ -91,16 +103,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         end: list[int] = []  # the world's last tick, once its end is heard
         drained = threading.Event()
 
+        progress, truth = keys.progress(), keys.truth()
+        bus.advertise(progress)
+
+        def tell_progress() -> None:
+            assert recorder is not None
+            if recorder.last_tick >= 0:
+                bus.publish(progress, encode(WorldTick(tick=recorder.last_tick, t_s=recorder.last_tick * config.dt)))
+
         def on_message(key: str, payload: bytes) -> None:
             assert recorder is not None
             recorder.on_message(key, payload)
-            if key == keys.control():
+            if key == truth:
+                tick = recorder.last_tick
+                if tick % PROGRESS_EVERY == 0 or tick >= config.ticks or end:
+                    tell_progress()
+            elif key == keys.control():
                 try:
                     control = decode(payload, Control)
                 except CodecError:
                     return
                 if control.action == "end":
                     end.append(control.tick)
+                    tell_progress()
                     done.set()
             if end and recorder.last_tick >= end[0]:
                 drained.set()

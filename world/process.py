@@ -5,6 +5,12 @@ supervisor's start, then runs the clock: in lockstep it waits for every live
 agent's command each tick (bounded by ``--tick-timeout``); in realtime it
 steps on the wall clock at 1/dt, after WARMUP_TICKS lockstep ticks.  At the
 end it publishes ``run/control`` end.
+
+In lockstep the recorder is held in the loop too, loosely: the world runs at most
+RECORDER_WINDOW ticks ahead of the latest truth the recorder says it has written
+(``recorder/progress``), and at the end it waits for the last one.  A recorder that
+is starved of CPU (or stopped) then slows the run instead of falling behind without
+bound, and no truth waits in a buffer when the run's processes close their links.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from collections.abc import Sequence
 
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, RunConfig
+from protocol.messages import Control, RunConfig, WorldTick
 from protocol.transport import RECORDER_WAIT_S, add_transport_arguments, config_from_args, mesh_peers
 from protocol.zenoh_bus import ZenohBus
 from world.node import WorldNode
@@ -30,6 +36,13 @@ log = logging.getLogger("world")
 WARMUP_TICKS = 10
 """Realtime: the first ticks run in lockstep; the wall clock (and the deadlines) start after.
 A 64-robot team missed its first ~5 ticks after a one-tick warm-up, and none after 10."""
+
+RECORDER_WINDOW = 100
+"""Lockstep: the most ticks the world runs ahead of the recorder's progress."""
+
+RECORDER_TIMEOUT_S = 60.0
+"""Lockstep: the longest wait for the recorder's progress; after it the world goes on
+without waiting for the recorder (a warning), as it does once the recorder's token is gone."""
 
 HOLD_TIMEOUT_S = 30.0
 """Longest wait for the supervisor's go at a hold tick (a restart starts a whole process)."""
@@ -102,8 +115,13 @@ class WorldProcess:
         self._holds: set[int] = set()
         self._timed_from = 1
         self._clock = [math.nan, math.nan]
+        self.recorded = -1  # the latest truth the recorder says it has written
+        self.recorder_alive = False
+        self.recorder_stalled = False
         bus.subscribe(keys.control(), self._on_control)
+        bus.subscribe(keys.progress(), self._on_progress)
         bus.watch_liveliness(keys.alive("robot", "*"), self._on_liveliness)
+        bus.watch_liveliness(keys.alive("recorder"), self._on_recorder)
 
     def _on_control(self, key: str, payload: bytes) -> None:
         try:
@@ -119,6 +137,34 @@ class WorldProcess:
                     self.world.set_alive(robot, False)
             self.released.add(control.tick)
             self.go.notify_all()
+
+    def _on_progress(self, key: str, payload: bytes) -> None:
+        try:
+            self.recorded = max(self.recorded, decode(payload, WorldTick).tick)
+        except CodecError as error:
+            self.world.malformed.note(key, error)
+            return
+        self.ready.notify_all()
+
+    def _on_recorder(self, key: str, alive: bool) -> None:
+        self.recorder_alive = alive
+        self.ready.notify_all()
+
+    def await_recorder(self, tick: int) -> None:
+        """Wait until the recorder has written the truth of ``tick`` (or it is gone, or it made
+        no progress for RECORDER_TIMEOUT_S: then never again)."""
+        with self.ready:
+            if self.recorder_stalled or self.recorded >= tick or not self.recorder_alive:
+                return
+            if not self.ready.wait_for(
+                lambda: self.recorded >= tick or not self.recorder_alive, timeout=RECORDER_TIMEOUT_S
+            ):
+                log.warning(
+                    "the recorder wrote no truth after tick %d within %.0f s: going on without it",
+                    self.recorded,
+                    RECORDER_TIMEOUT_S,
+                )
+                self.recorder_stalled = True
 
     def _hold(self, tick: int) -> None:
         """Lockstep: wait before ``tick`` until the supervisor has applied its process faults."""
@@ -148,6 +194,8 @@ class WorldProcess:
     # --- world/ticks.py's Pacer -------------------------------------------------
 
     def hold(self, tick: int) -> None:
+        if not self.realtime:
+            self.await_recorder(tick - RECORDER_WINDOW)
         if tick in self._holds:
             self._hold(tick)
 
@@ -218,6 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         ticks = args.ticks if args.ticks is not None else config.ticks
         process.run(ticks)
+        process.await_recorder(ticks)
         # the links stay open until the recorder has gone (it goes once it has the last truth):
         # as peers, closing them at once lost the last truths in 2 of 3 16-robot runs
         if not bus.await_gone(keys.alive("recorder"), RECORDER_WAIT_S):
