@@ -1,6 +1,7 @@
 """Distributed runs (one OS process per robot, over Zenoh): throughput, latency, limits, memory.
 
 Usage: .venv/bin/python benchmarks/bench_distributed.py [--quick] [--repeats N] [--sizes N,N,...]
+       .venv/bin/python benchmarks/bench_distributed.py --breakdown [--repeats N]   (section 5 only)
 
 Prints, in one run:
 1. lockstep ticks/s for 6 robots (fig12-hexagon, 40 s sim) and 16 robots
@@ -9,7 +10,11 @@ Prints, in one run:
    process start-up time; the CPU each role used during the run;
 2. a bare Zenoh ping-pong round trip (64 bytes, the pong in a subprocess);
 3. realtime (20 Hz, speed 1): the largest column that holds 20 Hz;
-4. PSS of every process during a 16-robot lockstep run.
+4. PSS of every process during a 16-robot lockstep run;
+5. where a lockstep tick goes (6 and 16 robots, peer mesh and router, recording on): per
+   process, CPU microseconds per tick, context switches per tick, messages received and sent
+   per tick, CPU per delivered message; per hop, the messages of a tick and who receives them;
+   the agents' own compute per tick (their diagnostics) against their whole CPU.
 
 Medians over repeats; the machine is shared, so nothing is asserted on times.
 Every recording goes to a temporary directory that is removed at the end;
@@ -44,7 +49,7 @@ from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import Scenario, load_scenario, parse_scenario
 from deploy.supervisor import SupervisorError, run_distributed
-from protocol.messages import Control
+from protocol.messages import Control, Diag
 from protocol.transport import free_tcp_endpoint, zenoh_config
 from recording.reader import RecordedMessage, iter_messages
 
@@ -117,6 +122,19 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def switches(pid: int) -> int | None:
+    """Voluntary plus involuntary context switches of every thread of ``pid`` so far."""
+    total = 0
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for line in (task / "status").read_text().splitlines():
+                if "ctxt_switches:" in line:  # voluntary_ and nonvoluntary_
+                    total += int(line.split()[1])
+    except (OSError, ValueError):
+        return None
+    return total
+
+
 def machine_busy_s() -> float:
     """CPU seconds the whole machine has spent busy (all cores, every process), from /proc/stat."""
     fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
@@ -168,6 +186,8 @@ class Watch:
         self.history: list[tuple[float, int]] = []  # (time, tick) of every progress call
         self.base_cpu: dict[str, float] = {}
         self.last_cpu: dict[str, float] = {}
+        self.base_switches: dict[str, int] = {}
+        self.last_switches: dict[str, int] = {}
         self.self_cpu: tuple[float, float] = (0.0, 0.0)
         self.machine: tuple[float, float] = (0.0, 0.0)
         self.window: tuple[float, float] = (0.0, 0.0)
@@ -189,6 +209,7 @@ class Watch:
             if self.started is None:
                 self.started = now
                 self.base_cpu = {n: c for n, p in self.pids.items() if (c := cpu_seconds(p)) is not None}
+                self.base_switches = {n: c for n, p in self.pids.items() if (c := switches(p)) is not None}
                 self.self_cpu = (time.process_time(), time.process_time())
                 self.machine = (machine_busy_s(), machine_busy_s())
                 self.window = (now, now)
@@ -216,6 +237,9 @@ class Watch:
                         cpu = cpu_seconds(pid)
                         if cpu is not None:
                             self.last_cpu[name] = cpu
+                        switched = switches(pid)
+                        if switched is not None:
+                            self.last_switches[name] = switched
                         if self.memory:
                             sample = memory_kb(pid)
                             if sample is not None:
@@ -246,6 +270,15 @@ class Watch:
         self.done.set()
         self.thread.join()
 
+    def per_process(self) -> dict[str, tuple[float, int]]:
+        """CPU seconds and context switches of each child during the run (its first progress
+        call to the world's end, sampled every ``interval_s``)."""
+        return {
+            name: (cpu - self.base_cpu[name], self.last_switches.get(name, 0) - self.base_switches.get(name, 0))
+            for name, cpu in self.last_cpu.items()
+            if name in self.base_cpu
+        }
+
     def cores(self) -> dict[str, float]:
         """CPU cores used during the run (first progress call to the world's end), by role."""
         span = self.window[1] - self.window[0]
@@ -273,6 +306,9 @@ class DistRun:
     control: Control | None = None
     messages_per_tick: float = math.nan
     cores: dict[str, float] = field(default_factory=dict)
+    processes: dict[str, tuple[float, int]] = field(default_factory=dict)  # CPU s, switches
+    compute_us: float = math.nan  # the agents' median step compute (their diagnostics)
+    received: dict[int, float] = field(default_factory=dict)  # per robot: messages per tick
     memory: dict[str, dict[str, int]] = field(default_factory=dict)
     failure: str | None = None
 
@@ -285,9 +321,15 @@ def recording_facts(path: Path, run: DistRun) -> None:
     """The world's clock rate, the Control end record and the bus messages per tick, from the file."""
     truths: list[int] = []
     bus_messages = 0
+    computes: list[float] = []
+    counted: dict[int, list[tuple[int, int]]] = {}  # robot: (tick, messages received so far)
     for message in iter_messages(path):
         if not isinstance(message, RecordedMessage):
             continue
+        if message.topic.endswith("/diag"):
+            diag = msgspec.json.decode(message.data, type=Diag)
+            computes.append(diag.compute_us)
+            counted.setdefault(diag.robot, []).append((diag.tick, diag.messages))
         if message.topic == "/world/truth":
             truths.append(message.publish_time)
         elif message.topic == "/run/control":
@@ -302,6 +344,11 @@ def recording_facts(path: Path, run: DistRun) -> None:
         run.clock_rate = (len(truths) - 1) / ((truths[-1] - truths[0]) / 1e9)
     if run.ticks:
         run.messages_per_tick = bus_messages / run.ticks
+    run.compute_us = median(computes)
+    for robot, marks in counted.items():
+        (t0, m0), (t1, m1) = marks[len(marks) // 4], marks[-1]  # past the start-up
+        if t1 > t0:
+            run.received[robot] = (m1 - m0) / (t1 - t0)
 
 
 def distributed(
@@ -338,7 +385,7 @@ def distributed(
         watch.stop()
     if watch.started is not None:
         run.startup_s = watch.started - called
-    run.cores, run.memory = watch.cores(), watch.peak_memory
+    run.cores, run.memory, run.processes = watch.cores(), watch.peak_memory, watch.per_process()
     if run.failure is None:
         recording_facts(out, run)
     with contextlib.suppress(OSError):
@@ -769,6 +816,103 @@ def print_memory(run: DistRun, scenario: Scenario, idle: dict[str, int] | None) 
     )
 
 
+# --- 5. where a lockstep tick goes ------------------------------------------------------------
+
+
+def hops(scenario: Scenario) -> list[tuple[str, str, float]]:
+    """The messages of one lockstep tick, by design: (what, publisher -> receivers, deliveries).
+    Diagnostics come every diag_period_s; the recorder's progress every 10 ticks."""
+    n = len(scenario.robots)
+    followers = sum(1 for r in scenario.phases[0].relations if r.leader is not None)
+    diag_every = max(1, round(scenario_params(scenario).diag_period_s / scenario.dt))
+    return [
+        ("robot/<i>/sense", "world -> agent i", float(n)),
+        ("robot/<i>/state", "agent i -> its followers", float(followers)),
+        ("robot/<i>/state", "agent i -> recorder", float(n)),
+        ("robot/<i>/cmd", "agent i -> world", float(n)),
+        ("world/tick", "world -> recorder, supervisor", 2.0),
+        ("world/truth", "world -> recorder", 1.0),
+        ("robot/<i>/diag", "agent i -> recorder", n / diag_every),
+        ("recorder/progress", "recorder -> world", 0.1),
+    ]
+
+
+def traffic(scenario: Scenario) -> dict[str, tuple[float, float]]:
+    """Messages each role receives and sends per tick (per process), from ``hops``."""
+    n = len(scenario.robots)
+    table = hops(scenario)
+    diag = table[6][2]
+    followers = table[1][2]
+    return {
+        "world": (n + 0.1, n + 2.0),
+        "agent": ((n + followers) / n, (followers + n + n + diag) / n),
+        "recorder": (n + 2.0 + diag, 0.1),
+        "supervisor": (1.0, 0.0),
+    }
+
+
+def breakdown(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -> list[tuple[str, Scenario, str, DistRun]]:
+    """One lockstep run per case, topology and repeat (alternating the topologies)."""
+    runs = []
+    for title, scenario in cases:
+        for k in range(repeats):
+            for topology in ("peer", "router"):
+                say(f"  5. {title}, {topology}: repeat {k + 1}/{repeats}")
+                run = distributed(scenario, tmp / "breakdown.mcap", topology=topology)
+                runs.append((title, scenario, topology, run))
+    return runs
+
+
+def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
+    print("\n=== 5. Where a lockstep tick goes (recording on; one line per run, median over a role's processes) ===")
+    print("CPU us/tick: the role's CPU (all its processes, /proc utime+stime) / ticks, from the run's start to the")
+    print("world's end; per proc: one process's. switches: context switches (all threads) per tick per process.")
+    print("recv/sent: messages per tick per process (agents' recv measured from their diagnostics' counters, the")
+    print("rest by design, see the hops below); us/msg: the role's CPU per message it receives or sends.")
+    for title, scenario, topology, run in runs:
+        if run.failure is not None or not run.ticks:
+            print(f"{title} {topology}: FAILED ({run.failure})")
+            continue
+        ticks = run.ticks
+        flows = traffic(scenario)
+        print(
+            f"{title}, {topology}: {run.rate:,.0f} ticks/s ({ticks} ticks), load average "
+            f"{os.getloadavg()[0]:.1f} after it; agents' own compute (step) median {run.compute_us:.0f} us/tick"
+        )
+        print(
+            f"  {'role':10} {'procs':>5} {'CPU us/tick':>11} {'per proc':>9} {'switches':>8} "
+            f"{'recv':>6} {'sent':>6} {'us/msg':>7}"
+        )
+        total = 0.0
+        for kind in ("world", "agent", "recorder", "supervisor"):
+            mine = [v for name, v in run.processes.items() if role(name) == kind]
+            if kind == "supervisor":
+                mine = [(run.cores.get("supervisor", 0.0) * run.wall_s, 0)]
+            if not mine:
+                continue
+            cpu_us = sum(c for c, _ in mine) / ticks * 1e6
+            total += cpu_us
+            received, sent = flows[kind]
+            if kind == "agent" and run.received:
+                received = median(run.received.values())
+            per_proc = cpu_us / len(mine)
+            switched = median(sw for _, sw in mine) / ticks
+            print(
+                f"  {kind:10} {len(mine):5d} {cpu_us:11,.0f} {per_proc:9,.0f} "
+                f"{switched if kind != 'supervisor' else math.nan:8.1f} {received:6.1f} {sent:6.1f} "
+                f"{per_proc / (received + sent) if received + sent else math.nan:7.0f}"
+            )
+        print(
+            f"  {'all':10} {len(run.processes) + 1:5d} {total:11,.0f}"
+            f"   -> at most {2e6 / total:,.0f} ticks/s on 2 idle cores"
+        )
+    if runs:
+        _, scenario, _, _ = runs[-1]
+        print(f"Hops of one tick ({len(scenario.robots)} robots): message, publisher -> receivers, deliveries per tick")
+        for what, path, count in hops(scenario):
+            print(f"  {what:20} {path:32} {count:5.1f}")
+
+
 # --- main ---------------------------------------------------------------------------------
 
 
@@ -790,6 +934,7 @@ def main() -> None:
         metavar="N,N,...",
         help="the realtime ladder's team sizes (default 8,16,32,48,64,80,96; quick 8,16,32)",
     )
+    parser.add_argument("--breakdown", action="store_true", help="section 5 only: where a lockstep tick goes")
     args = parser.parse_args()
     repeats = args.repeats or (1 if args.quick else 3)
     rt_repeats = 2 if args.quick else 3
@@ -805,6 +950,10 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory(prefix="bench-distributed-") as name:
         tmp = Path(name)
+        if args.breakdown:
+            print_breakdown(timed("5. breakdown", lambda: breakdown(cases, repeats, tmp)))
+            print(f"\ntotal {time.perf_counter() - began:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
+            return
         memory_scenario = replace(column16, duration_s=30.0 if args.quick else 60.0)
         idle = memory_kb("self")  # first, so that the supervisor is as fresh as a CLI run's
         # each section is printed as soon as it is measured: a later one that hangs loses nothing
@@ -816,6 +965,7 @@ def main() -> None:
         print_lockstep(tables, pongs[0][1])
         ladder = timed("3. realtime", lambda: realtime_ladder(sizes, rt_repeats, tmp))
         print_realtime(ladder, rt_repeats)
+        print_breakdown(timed("5. breakdown", lambda: breakdown(cases, repeats, tmp)))
     print(f"\ntotal {time.perf_counter() - began:.0f} s, load average {os.getloadavg()[0]:.2f} at the end")
 
 

@@ -107,7 +107,7 @@ class WorldProcess:
         self.started = threading.Event()
         self.released: set[int] = set()  # hold ticks the supervisor said go for
         self.go = threading.Condition(bus.lock)
-        self.world.after_cmd = self.ready.notify_all
+        self.world.after_cmd = self._after_cmd
         self.timeouts = 0
         self.overruns = 0
         self.lock = bus.lock
@@ -137,6 +137,11 @@ class WorldProcess:
                     self.world.set_alive(robot, False)
             self.released.add(control.tick)
             self.go.notify_all()
+
+    def _after_cmd(self) -> None:
+        """Wake the clock once the tick's last command is in (not on every command)."""
+        if self.world.ready():
+            self.ready.notify_all()
 
     def _on_progress(self, key: str, payload: bytes) -> None:
         try:
