@@ -852,21 +852,23 @@ def traffic(scenario: Scenario) -> dict[str, tuple[float, float]]:
 
 
 def breakdown(cases: list[tuple[str, Scenario]], repeats: int, tmp: Path) -> list[tuple[str, Scenario, str, DistRun]]:
-    """One lockstep run per case, topology and repeat (alternating the topologies)."""
+    """One lockstep run per case, topology and repeat (alternating the topologies); the
+    label carries the load average at the run's end."""
     runs = []
     for title, scenario in cases:
         for k in range(repeats):
             for topology in ("peer", "router"):
                 say(f"  5. {title}, {topology}: repeat {k + 1}/{repeats}")
                 run = distributed(scenario, tmp / "breakdown.mcap", topology=topology)
-                runs.append((title, scenario, topology, run))
+                runs.append((f"{title} (load {os.getloadavg()[0]:.1f})", scenario, topology, run))
     return runs
 
 
 def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
     print("\n=== 5. Where a lockstep tick goes (recording on; one line per run, median over a role's processes) ===")
     print("CPU us/tick: the role's CPU (all its processes, /proc utime+stime) / ticks, from the run's start to the")
-    print("world's end; per proc: one process's. switches: context switches (all threads) per tick per process.")
+    print("world's end; per proc: one process's. switches: context switches (its threads alive at the end) per")
+    print("tick per process.")
     print("recv/sent: messages per tick per process (agents' recv measured from their diagnostics' counters, the")
     print("rest by design, see the hops below); us/msg: the role's CPU per message it receives or sends.")
     for title, scenario, topology, run in runs:
@@ -876,8 +878,8 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
         ticks = run.ticks
         flows = traffic(scenario)
         print(
-            f"{title}, {topology}: {run.rate:,.0f} ticks/s ({ticks} ticks), load average "
-            f"{os.getloadavg()[0]:.1f} after it; agents' own compute (step) median {run.compute_us:.0f} us/tick"
+            f"{title}, {topology}: {run.rate:,.0f} ticks/s ({ticks} ticks); "
+            f"agents' own step, wall clock, median {run.compute_us:.0f} us/tick"
         )
         print(
             f"  {'role':10} {'procs':>5} {'CPU us/tick':>11} {'per proc':>9} {'switches':>8} "
@@ -897,6 +899,7 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
                 received = median(run.received.values())
             per_proc = cpu_us / len(mine)
             switched = median(sw for _, sw in mine) / ticks
+            switched = switched if switched >= 0 else math.nan  # (a thread that exits takes its count along)
             print(
                 f"  {kind:10} {len(mine):5d} {cpu_us:11,.0f} {per_proc:9,.0f} "
                 f"{switched if kind != 'supervisor' else math.nan:8.1f} {received:6.1f} {sent:6.1f} "
@@ -904,7 +907,7 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
             )
         print(
             f"  {'all':10} {len(run.processes) + 1:5d} {total:11,.0f}"
-            f"   -> at most {2e6 / total:,.0f} ticks/s on 2 idle cores"
+            f"   -> 2 cores / this = {2e6 / total:,.0f} ticks/s (at this load's cost per message)"
         )
     if runs:
         _, scenario, _, _ = runs[-1]
