@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 import formations
-from recording.reader import read_recording
+from deploy.live_actions import formation_relations
+from recording.reader import RecordedMessage, iter_messages, read_recording
 from tests.deploy.test_faults import _events
 
 COLUMN = [{"at_s": 0, "formation": "column", "converge_within_s": 30}]
@@ -152,3 +154,63 @@ def test_an_inprocess_live_kill_equals_the_same_kill_in_a_lockstep_file(tmp_path
     formations.run(scheduled, mode="lockstep", out=tmp_path / "lockstep.mcap")
     a, b = read_recording(tmp_path / "live.mcap"), read_recording(tmp_path / "lockstep.mcap")
     assert not a.truths[-1].robots[0].alive and a.truths == b.truths
+
+
+def _leaders(path: Path) -> dict[int, list[tuple[int, int | None]]]:
+    """Each robot's (tick, leader it followed) from its recorded diagnostics (None: it led)."""
+    out: dict[int, list[tuple[int, int | None]]] = {}
+    for m in iter_messages(path):
+        if isinstance(m, RecordedMessage) and m.topic.startswith("/robot/") and m.topic.endswith("/diag"):
+            diag = json.loads(m.data)
+            out.setdefault(diag["robot"], []).append((diag["tick"], diag.get("leader")))
+    return out
+
+
+def _leader_at(leaders: list[tuple[int, int | None]], tick: int) -> int | None:
+    """The leader followed at the last diagnostic before ``tick``."""
+    return [leader for t, leader in leaders if t < tick][-1]
+
+
+@pytest.mark.multiprocess
+def test_a_live_leader_kill_and_reassigning_switch_equal_the_file_lockstep_and_inprocess(tmp_path: Path) -> None:
+    """The column's leader killed, then a line in which robots 2 and 3 follow others than before:
+    the followers really change leader, and the truth equals the file's, bit for bit."""
+    scenario = _column(8.0)
+    at: dict[str, tuple[float, float]] = {}
+    for mode in ("lockstep", "inprocess"):
+        with formations.start(scenario, mode=mode, out=tmp_path / f"live-{mode}.mcap") as run:
+            run.step(40)
+            killed_at = run.kill(0)
+            run.wait_until(4.0)
+            switched_at = run.switch("line", robots=[1, 3, 2, 0])
+        at[mode] = (killed_at, switched_at)
+    assert at["lockstep"] == at["inprocess"] == (2.0, 4.05)
+    killed_at, switched_at = at["lockstep"]
+    tables = [  # the switch's relations written out as a [[phase]]'s relations tables
+        {"robot": r.robot, "d": r.d, "side": r.side}
+        | ({} if r.leader is None else {"leader": r.leader, "kind": r.kind})
+        for r in formation_relations("line", [1, 3, 2, 0], scenario.robots[0].radius)
+    ]
+    assert {t["robot"]: t.get("leader") for t in tables} == {1: None, 3: 1, 2: 3, 0: 2}
+    scheduled = scenario.with_(
+        phases=[*COLUMN, {"at_s": switched_at, "formation": "line", "relations": tables}],
+        process_faults=[{"robot": 0, "at_s": killed_at, "action": "kill"}],
+    )
+    formations.run(scheduled, mode="lockstep", out=tmp_path / "file-lockstep.mcap")
+    # (an in-process run of the file leaves its [[process_fault]] out: it is for separate processes)
+    truths = {name: read_recording(tmp_path / f"{name}.mcap").truths for name in ("live-lockstep", "live-inprocess")}
+    truths["file-lockstep"] = read_recording(tmp_path / "file-lockstep.mcap").truths
+    assert len(truths["live-lockstep"]) == scenario.ticks + 1
+    assert truths["live-lockstep"] == truths["file-lockstep"]  # every pose, contact and command, bit for bit
+    assert truths["live-inprocess"] == truths["file-lockstep"]
+    kill_tick, switch_tick = scenario.tick_of(killed_at), scenario.tick_of(switched_at)
+    for name in ("live-lockstep", "live-inprocess"):
+        leaders = _leaders(tmp_path / f"{name}.mcap")
+        # before the kill: the column 0 <- 1 <- 2 <- 3
+        assert [_leader_at(leaders[r], kill_tick) for r in (1, 2, 3)] == [0, 1, 2], name
+        # after the kill, before the switch: robot 1 leads the survivors (the loss policy)
+        assert [_leader_at(leaders[r], switch_tick) for r in (1, 2, 3)] == [None, 1, 2], name
+        # after the switch: the line 1 <- 3 <- 2
+        assert [leaders[r][-1][1] for r in (1, 2, 3)] == [None, 3, 1], name
+        assert leaders[3][-1][0] == scenario.ticks  # the last diagnostic is the run's last tick
+    assert not truths["live-lockstep"][-1].robots[0].alive
