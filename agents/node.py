@@ -5,13 +5,15 @@ velocity), then, once its leader's link has delivered what the fault model
 says it delivers by this tick (lockstep: without faults, the leader's state
 of the same tick) or with the freshest state it has (realtime), it decides
 and publishes ``cmd``.  It subscribes to its own sense, to the team commands
-and to the leaders its state listens to (protocol/link.py), nothing else.
+(``team/*``: formation and target, link faults) and to the leaders its state
+listens to (protocol/link.py), nothing else.
 The node decodes, counts, calls ``agent_step`` and publishes; the decisions,
 the link model and the leader-loss policy are in agents/step.py.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 
@@ -28,6 +30,7 @@ from agents.step import (
     apply_commands,
     initial_state,
     receive_command,
+    receive_link_faults,
     receive_liveliness,
 )
 from protocol.bus import Bus, Subscription
@@ -35,7 +38,7 @@ from protocol.codec import CodecError, decode, encode
 from protocol.faults import LinkStats
 from protocol.keys import Keys
 from protocol.malformed import MalformedLog
-from protocol.messages import FIELD_SAMPLES, Diag, Event, RunConfig, Sense, State, TeamCommand
+from protocol.messages import FIELD_SAMPLES, Diag, Event, LinkCommand, RunConfig, Sense, State, TeamCommand
 
 log = logging.getLogger(__name__)
 
@@ -73,8 +76,9 @@ class AgentNode:
         self._synced: object = None  # the state's links the subscriptions were last matched to
         self._subs = [
             bus.subscribe(keys.sense(robot_id), self.on_sense),
-            bus.subscribe(keys.team_command(), self.on_command),
+            bus.subscribe(keys.team(), self.on_team),
         ]
+        self._link_seq = 0  # the latest LinkCommand applied
         self._sync_links()
         # publishers declared before the run starts, so that the first tick is not also the one
         # on which every agent's routes are built (64 agents at once missed the first 0.5 s)
@@ -118,6 +122,13 @@ class AgentNode:
 
     # --- callbacks --------------------------------------------------------------
 
+    def on_team(self, key: str, payload: bytes) -> None:
+        """``team/command`` or ``team/link``: one subscription for both."""
+        if key == self.keys.team_link():
+            self.on_link(key, payload)
+        else:
+            self.on_command(key, payload)
+
     def on_command(self, key: str, payload: bytes) -> None:
         self.messages += 1
         try:
@@ -127,6 +138,20 @@ class AgentNode:
             return
         self.state = receive_command(self.state, command, self.p)
         self._sync_links()
+
+    def on_link(self, key: str, payload: bytes) -> None:
+        """The run's link faults changed live: the latest command's rules, from its tick on."""
+        self.messages += 1
+        try:
+            command = decode(payload, LinkCommand)
+        except CodecError as error:
+            self.malformed.note(key, error)
+            return
+        if command.seq <= self._link_seq:
+            return
+        self._link_seq = command.seq
+        self.p = dataclasses.replace(self.p, faults=tuple(command.faults))
+        self.state = receive_link_faults(self.state, self.p)
 
     def on_liveliness(self, robot: int, alive: bool) -> None:
         """A peer's liveliness token appeared or vanished."""

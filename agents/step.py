@@ -201,6 +201,14 @@ def apply_commands(state: AgentState, tick: int, p: AgentParams) -> AgentState:
     return replace(state, links={j: link for j, link in state.links.items() if j in wanted})
 
 
+def receive_link_faults(state: AgentState, p: AgentParams) -> AgentState:
+    """The run's link faults changed live (``LinkCommand``, with ``p`` holding the new rules):
+    every open leader link draws its fates from the new rules."""
+    for leader, link in state.links.items():
+        link.reschedule(schedule_for(p.faults, p.seed, leader, p.robot, p.dt, integer_delays=p.lockstep))
+    return state
+
+
 def receive_liveliness(state: AgentState, robot: int, alive: bool, p: AgentParams) -> tuple[AgentState, bool]:
     """A peer's liveliness token appeared or vanished: (state, whether it was this robot's leader)."""
     lost_leader = False

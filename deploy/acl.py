@@ -9,7 +9,8 @@ Ingress, per role:
 
 - ``robot-<id>`` puts ``robot/<id>/{state,cmd,diag,event}`` and declares the token
   ``alive/robot/<id>``; it subscribes to its own ``sense``, to any robot's
-  ``state`` (its leader changes), to ``team/command`` and ``run/control``, watches
+  ``state`` (its leader changes), to ``team/*`` (``team/command``, ``team/link``) and
+  ``run/control``, watches
   ``alive/robot/*``, queries ``run/config``.
 - ``world`` puts ``world/tick``, ``world/truth``, ``world/map``, ``world/event``, ``robot/*/sense`` and
   ``run/control`` (its hold and its end), declares ``alive/world``; it subscribes
@@ -18,7 +19,8 @@ Ingress, per role:
 - ``ctl`` (``formations ctl``, with the identity the supervisor makes for it) queries
   ``run/ctl`` and does nothing else; the supervisor answers it.
 - ``supervisor`` is the run's router: it forwards what the others may say, and
-  itself says ``team/command``, ``run/control`` (start, go), ``run/event`` and
+  itself says ``team/command``, ``team/link`` (live link faults), ``run/control`` (start,
+  go), ``run/event`` and
   answers ``run/config``.  Its session polices every client's and peer's
   ingress, so what it forwards has passed the policy.
 
@@ -78,7 +80,7 @@ def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
         _rule(
             f"{rid}-hears",
             ["declare_subscriber"],
-            [keys.sense(robot), keys.state("*"), keys.team_command(), keys.control()],
+            [keys.sense(robot), keys.state("*"), keys.team(), keys.control()],
         ),
         *_common(keys, rid),
     ]
@@ -122,6 +124,7 @@ def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
         keys.truth(),
         keys.world_map(),
         keys.team_command(),
+        keys.team_link(),
         keys.control(),
         keys.event(),
         keys.world_event(),

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.ctl_server import STATE_SUFFIX, state_path
+from deploy.live_actions import LINK_FIELDS
 from deploy.scenario import PROCESS_ACTIONS, ScenarioError
 from protocol.keys import Keys
 from protocol.transport import zenoh_config
@@ -29,7 +30,7 @@ class CtlError(RuntimeError):
 def add_ctl_parser(sub: Any) -> None:
     ctl = sub.add_parser(
         "ctl",
-        help="act on a running run: kill, freeze, resume, restart a robot, switch, move the target",
+        help="act on a running run: kill, freeze, resume, restart a robot, switch, move the target, link faults",
         description="Live actions on a run started by `formations run` or `formations.start` (docs/api.md).",
     )
     ctl.add_argument("run", type=Path, metavar="RUN", help="the run's recording (RUN.mcap) or its RUN.mcap.run.json")
@@ -52,6 +53,17 @@ def add_ctl_parser(sub: Any) -> None:
     target = actions.add_parser("target", help="move the team's target from the next tick on")
     target.add_argument("x", type=float)
     target.add_argument("y", type=float)
+    link = actions.add_parser(
+        "link",
+        help="a link fault on SENDER -> RECEIVER from the next tick on (a [[fault]] table), or --restore",
+    )
+    link.add_argument("sender", help="the leader's robot id (* for any)")
+    link.add_argument("receiver", help="the follower's robot id (* for any)")
+    for name in LINK_FIELDS:
+        unit = "P" if name not in ("latency", "jitter") else "N"
+        link.add_argument(f"--{name.replace('_', '-')}", type=float, metavar=unit)
+    link.add_argument("--until", type=float, metavar="S", help="the fault ends at S s (default: the run's end)")
+    link.add_argument("--restore", action="store_true", help="end every link fault rule on SENDER -> RECEIVER")
     actions.add_parser("status", help="the run's current tick")
 
 
@@ -62,6 +74,10 @@ def request_of(args: argparse.Namespace) -> dict[str, Any]:
         return {"action": "switch", "formation": args.formation, "robots": args.robots, "d": args.d}
     if args.action == "target":
         return {"action": "target", "x": args.x, "y": args.y}
+    if args.action == "link":
+        values = {name: getattr(args, name) for name in LINK_FIELDS if getattr(args, name) is not None}
+        request = {"action": "link", "sender": args.sender, "receiver": args.receiver, "until_s": args.until}
+        return request | values | ({"restore": True} if args.restore else {})
     return {"action": "status"}
 
 

@@ -3,13 +3,17 @@
 A formation switch and a target move are the team commands a scenario's phases send
 (protocol.messages.TeamCommand), effective on the tick after the one the world holds at;
 kill, freeze, resume and restart are the process faults of its [[process_fault]] tables,
-applied while the world holds before a tick (lockstep) or at once (realtime).  So a live
-action and the same action written into the scenario file are the same message on the same
-tick, and are logged to /events and recorded alike.
+applied while the world holds before a tick (lockstep) or at once (realtime); a link change
+is a [[fault]] table whose window starts on the tick after (``from_s``), or the end of the
+windows of a link's rules there (``until_s``), sent to the agents as the run's whole set of
+rules (protocol.messages.LinkCommand).  So a live action and the same action written into
+the scenario file are the same message on the same tick, and are logged to /events and
+recorded alike.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -17,7 +21,8 @@ from typing import Any, Protocol
 
 from agents.formations import CATALOGUE, validate_team
 from deploy.scenario import PROCESS_ACTIONS, ProcessFault, Scenario, ScenarioError
-from protocol.messages import Relation, RunConfig, TeamCommand
+from protocol.faults import FOREVER, FaultRule
+from protocol.messages import LinkCommand, Relation, RunConfig, TeamCommand
 
 
 class Target(Protocol):
@@ -27,10 +32,15 @@ class Target(Protocol):
     tick: int
     config: RunConfig
     commands: int
+    link_faults: list[FaultRule]
+    """The run's link faults as the agents hold them (the file's, then every live change)."""
+    link_commands: int
 
     def event(self, text: str, level: str = "info") -> None: ...
 
     def team_command(self, command: TeamCommand) -> None: ...
+
+    def link_command(self, command: LinkCommand) -> None: ...
 
     def process_fault(self, fault: ProcessFault) -> None: ...
 
@@ -125,6 +135,82 @@ class MoveTarget(LiveAction):
         return f"move the target to ({self.x:g}, {self.y:g})"
 
 
+LINK_FIELDS = ("drop", "latency", "jitter", "burst_enter", "burst_exit", "duplicate", "reorder")
+"""What a link fault sets (a [[fault]] table's fields but its link and its window)."""
+
+
+def _send_links(supervisor: Target, faults: list[FaultRule], tick: int, t_s: float) -> None:
+    seq = supervisor.link_commands + 1
+    supervisor.link_command(LinkCommand(seq=seq, tick=tick, t_s=t_s, faults=faults))
+
+
+@dataclass
+class SetLink(LiveAction):
+    """A link fault on sender -> receiver from the next tick on (to ``until_s``, or the end):
+    a [[fault]] table with ``from_s`` that tick's time, added to the run's."""
+
+    sender: str = "*"
+    receiver: str = "*"
+    values: Mapping[str, float] = field(default_factory=dict)
+    until_s: float | None = None
+
+    def perform(self, supervisor: Target) -> float:
+        tick = _now_tick(supervisor) + 1
+        t_s = round(tick * supervisor.config.dt, 9)
+        try:
+            rule = FaultRule(
+                sender=self.sender,
+                receiver=self.receiver,
+                from_s=t_s,
+                until_s=FOREVER if self.until_s is None else self.until_s,
+                **self.values,
+            )
+        except ValueError as error:
+            raise ScenarioError(f"set_link: {error}") from None
+        supervisor.event(f"live: link fault {rule.describe()}")
+        supervisor.link_faults.append(rule)
+        _send_links(supervisor, list(supervisor.link_faults), tick, t_s)
+        return t_s
+
+    def describe(self) -> str:
+        return f"link fault robot {self.sender} -> robot {self.receiver}"
+
+
+@dataclass
+class RestoreLink(LiveAction):
+    """Every link fault rule on exactly sender -> receiver (the file's and live ones) ends on
+    the next tick: its ``until_s`` becomes that tick's time."""
+
+    sender: str = "*"
+    receiver: str = "*"
+
+    def perform(self, supervisor: Target) -> float:
+        tick = _now_tick(supervisor) + 1
+        t_s = round(tick * supervisor.config.dt, 9)
+        ended = 0
+        faults: list[FaultRule] = []
+        for rule in supervisor.link_faults:
+            if (rule.sender, rule.receiver) == (self.sender, self.receiver) and rule.until_s > t_s:
+                ended += 1
+                if rule.from_s >= t_s:
+                    continue  # it never acts
+                rule = dataclasses.replace(rule, until_s=t_s)
+            faults.append(rule)
+        if not ended:
+            raise ScenarioError(
+                f"restore_link: no link fault on robot {self.sender} -> robot {self.receiver} acts after t = {t_s:g} s"
+            )
+        supervisor.event(
+            f"live: link robot {self.sender} -> robot {self.receiver} restored at t = {t_s:g} s ({ended} rule(s) end)"
+        )
+        supervisor.link_faults[:] = faults
+        _send_links(supervisor, list(faults), tick, t_s)
+        return t_s
+
+    def describe(self) -> str:
+        return f"restore link robot {self.sender} -> robot {self.receiver}"
+
+
 @dataclass
 class ProcessAction(LiveAction):
     """kill, freeze, resume or restart a robot's process, as a [[process_fault]] would."""
@@ -187,7 +273,8 @@ def formation_relations(
 def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radius: float) -> LiveAction:
     """A live action from its JSON form (``formations ctl``): ``{"action": "kill", "robot": 0}``,
     ``{"action": "switch", "formation": "line", "robots": [1, 2], "d": 0.5}``,
-    ``{"action": "target", "x": 1.0, "y": 2.0}``; ScenarioError for anything else."""
+    ``{"action": "target", "x": 1.0, "y": 2.0}``, ``{"action": "link", "sender": "0", "receiver":
+    "1", "drop": 1.0}`` (``"restore": true`` ends that link's rules); ScenarioError for anything else."""
     action = request.get("action")
     try:
         if action in PROCESS_ACTIONS:
@@ -201,11 +288,20 @@ def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radiu
             )
         if action == "target":
             return MoveTarget(x=float(request["x"]), y=float(request["y"]))
+        if action == "link":
+            sender, receiver = str(request.get("sender", "*")), str(request.get("receiver", "*"))
+            if request.get("restore"):
+                return RestoreLink(sender=sender, receiver=receiver)
+            values = {k: float(request[k]) for k in LINK_FIELDS if request.get(k) is not None}
+            until = request.get("until_s")
+            return SetLink(
+                sender=sender, receiver=receiver, values=values, until_s=None if until is None else float(until)
+            )
     except (KeyError, TypeError, ValueError) as error:
         if isinstance(error, ScenarioError):
             raise
         raise ScenarioError(f"{action}: a malformed request ({error!r})") from None
-    known = ", ".join([*PROCESS_ACTIONS, "switch", "target"])
+    known = ", ".join([*PROCESS_ACTIONS, "switch", "target", "link"])
     raise ScenarioError(f"unknown action {action!r}: one of {known}")
 
 
@@ -229,6 +325,40 @@ class Actions:
     def move_target(self, x: float, y: float) -> float:
         """Move the team leader's target to (x, y) from the next tick on."""
         return self._act(MoveTarget(x=x, y=y))
+
+    def set_link(
+        self,
+        sender: int | str = "*",
+        receiver: int | str = "*",
+        *,
+        drop: float = 0.0,
+        latency: float = 0.0,
+        jitter: float = 0.0,
+        burst_enter: float = 0.0,
+        burst_exit: float = 1.0,
+        duplicate: float = 0.0,
+        reorder: float = 0.0,
+        until_s: float | None = None,
+    ) -> float:
+        """A link fault on the leader links ``sender`` -> ``receiver`` (robot ids, ``*``
+        wildcards) from the next tick on, to ``until_s`` (or the end): the [[fault]] table with
+        these fields and ``from_s`` the returned time (latency and jitter in ticks in lockstep,
+        ms in realtime; ``drop=1`` cuts the link). Returns the sim time it takes effect at."""
+        values = {
+            "drop": drop,
+            "latency": latency,
+            "jitter": jitter,
+            "burst_enter": burst_enter,
+            "burst_exit": burst_exit,
+            "duplicate": duplicate,
+            "reorder": reorder,
+        }
+        return self._act(SetLink(sender=str(sender), receiver=str(receiver), values=values, until_s=until_s))
+
+    def restore_link(self, sender: int | str = "*", receiver: int | str = "*") -> float:
+        """End every link fault rule on exactly ``sender`` -> ``receiver`` on the next tick (as
+        if its [[fault]] table's ``until_s`` were the returned time)."""
+        return self._act(RestoreLink(sender=str(sender), receiver=str(receiver)))
 
     def kill(self, robot: int) -> float:
         """SIGKILL robot ``robot``'s process, before the tick the world holds at."""

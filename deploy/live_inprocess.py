@@ -24,7 +24,7 @@ from deploy.runner import RunResult, default_out, run_metadata, run_scenario
 from deploy.scenario import ProcessFault, Scenario, ScenarioError
 from deploy.supervisor import SupervisorError
 from protocol.codec import CodecError, decode, encode
-from protocol.messages import Event, TeamCommand, Truth
+from protocol.messages import Event, LinkCommand, TeamCommand, Truth
 from recording.paths import claim
 
 ACTION_TIMEOUT_S = 60.0
@@ -42,6 +42,8 @@ class InProcessLiveRun(Actions):
         self.out.unlink()  # claimed to check it; the recorder creates it
         self.config = run_config(scenario, "inprocess", params, run_metadata(scenario, "inprocess", paper_literal))
         self.commands = len(schedule(scenario))
+        self.link_faults = list(self.config.faults)
+        self.link_commands = 0
         self.tick = 0
         self.changed = threading.Condition()
         self.go_before: int | None = 0
@@ -98,6 +100,11 @@ class InProcessLiveRun(Actions):
         assert self._team is not None
         self.commands = max(self.commands, command.seq)
         self._team.bus.publish(self._team.keys.team_command(), encode(command))
+
+    def link_command(self, command: LinkCommand) -> None:
+        assert self._team is not None
+        self.link_commands = max(self.link_commands, command.seq)
+        self._team.bus.publish(self._team.keys.team_link(), encode(command))
 
     def has_robot(self, robot: int) -> bool:
         return any(r.id == robot for r in self.config.robots)

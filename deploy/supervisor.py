@@ -46,7 +46,7 @@ from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
 from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, Event, TeamCommand, WorldTick
+from protocol.messages import Control, Event, LinkCommand, TeamCommand, WorldTick
 from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
@@ -161,6 +161,10 @@ class Supervisor:
         lockstep run) or at once."""
         self.commands = len(schedule(scenario))  # the team commands sent so far (their seq)
         self._live_commands: list[TeamCommand] = []
+        self.link_faults = list(self.config.faults)
+        """The run's link faults as the agents hold them (the file's, then each live change)."""
+        self.link_commands = 0  # the link commands sent so far (their seq)
+        self._last_link: LinkCommand | None = None
         self.ctl: CtlServer | None = None
         payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: payload)
@@ -272,6 +276,12 @@ class Supervisor:
         self._live_commands.append(command)
         self.bus.publish(self.keys.team_command(), encode(command))
 
+    def link_command(self, command: LinkCommand) -> None:
+        """Send the run's link faults as changed live (``team/link``)."""
+        self.link_commands = max(self.link_commands, command.seq)
+        self._last_link = command
+        self.bus.publish(self.keys.team_link(), encode(command))
+
     def _apply_actions(self, holding: int | None) -> None:
         """Apply the queued live actions at this hold (a driven lockstep run) or now."""
         if self.hold.at_holds and holding is None:
@@ -316,6 +326,8 @@ class Supervisor:
                 if alive and self.resend_schedule and name.startswith("robot/"):
                     for command in [*schedule(self.scenario), *self._live_commands]:  # a rejoining agent needs them
                         self.bus.publish(self.keys.team_command(), encode(command))
+                    if self._last_link is not None:  # and the link faults as changed live
+                        self.bus.publish(self.keys.team_link(), encode(self._last_link))
                     self.resend_schedule = False
             if holding is not None and not self.resend_schedule and self.hold.may_go(holding):
                 self.hold.release(holding)

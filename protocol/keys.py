@@ -84,6 +84,15 @@ class Keys:
     def team_command(self) -> str:
         return f"{self.prefix}/team/command"
 
+    def team(self) -> str:
+        """Both of the supervisor's team keys (``team_command``, ``team_link``): an agent's one
+        subscription to them."""
+        return f"{self.prefix}/team/*"
+
+    def team_link(self) -> str:
+        """The run's link faults, changed live (``LinkCommand``): the supervisor alone says it."""
+        return f"{self.prefix}/team/link"
+
     def run_config(self) -> str:
         return f"{self.prefix}/run/config"
 

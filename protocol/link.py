@@ -18,6 +18,7 @@ set of gone robots): both are lost to the leader-loss policy.
 from __future__ import annotations
 
 import heapq
+import math
 from typing import Generic, Protocol, TypeVar
 
 from protocol.faults import LinkInbox, LinkSchedule, LinkStats
@@ -43,6 +44,14 @@ class LeaderLink(Generic[M]):
         self._latest: M | None = None
         self.arrivals = 0
         """Messages that reached this end of the link (whatever their fate)."""
+
+    def reschedule(self, schedule: LinkSchedule) -> None:
+        """The link's rules changed live (``LinkCommand``): the fates from now on are
+        ``schedule``'s (whose rules agree with the old ones on every tick already drawn)."""
+        self.schedule = schedule
+        if self._inbox is not None:
+            self._inbox.schedule = schedule
+            self._inbox.window = max(self._inbox.window, math.ceil(schedule.max_delay()) + 1)
 
     def arrive(self, message: M, now_ms: float = 0.0) -> None:
         """A message from the leader reached this process (at ``now_ms``, realtime)."""

@@ -218,6 +218,21 @@ class TeamCommand(Message, frozen=True, kw_only=True, tag="command"):
     target: tuple[Finite, Finite] | None = None
 
 
+class LinkCommand(Message, frozen=True, kw_only=True, tag="link"):
+    """``team/link``: the run's link faults (protocol/faults.py) from now on, all of them.
+
+    The supervisor alone says it (a live link change, deploy/live_actions.py); an agent
+    applies the highest ``seq`` on receipt.  Each rule's own window (``from_s``, ``until_s``)
+    says when it acts, so the agents hold the same rules as a run whose scenario file had
+    them from the start: ``tick`` is the first tick the change acts on.
+    """
+
+    seq: int
+    tick: Tick
+    t_s: NonNegative
+    faults: list[FaultRule]
+
+
 class SensorSpec(msgspec.Struct, frozen=True, kw_only=True):
     """The IR ring: sensors at ``zeta`` (rad, from the heading), each a sector."""
 
@@ -298,7 +313,9 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     the tick, as their liveliness tokens' end may reach it before the go or after."""
 
 
-AnyMessage = WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control | Event
+AnyMessage = (
+    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | LinkCommand | RunConfig | Control | Event
+)
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     WorldTick,
     Sense,
@@ -308,6 +325,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Truth,
     WorldMap,
     TeamCommand,
+    LinkCommand,
     RunConfig,
     Control,
     Event,

@@ -38,6 +38,12 @@ def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Pat
         done = _ctl(str(state_file), "switch", "line", "--robots", "0,2,3")
         assert (done.returncode, done.stdout.strip()) == (0, "switch to line: at t = 1.05 s"), done.stderr
         assert _ctl(str(out), "status").stdout.strip() == "tick 20 (t = 1 s)"
+        done = _ctl(str(out), "link", "2", "3", "--drop", "1", "--until", "2")
+        assert (done.returncode, done.stdout.strip()) == (0, "link fault robot 2 -> robot 3: at t = 1.05 s"), (
+            done.stderr
+        )
+        done = _ctl(str(out), "link", "0", "2", "--restore")
+        assert done.returncode == 2 and "no link fault on robot 0 -> robot 2" in done.stderr, done.stderr
         refused = _ctl(str(out), "kill", "9")
         assert refused.returncode == 2 and "no robot 9" in refused.stderr
         # another member's identity: the access control refuses its query
@@ -64,6 +70,7 @@ def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Pat
     assert final.architectures[-1].formation == "line"
     texts = [text for _, _, text in _events(out)]
     assert any("live: kill robot 1" in t for t in texts) and not any("kill robot 2" in t for t in texts)
+    assert any("live: link fault robot 2 -> robot 3, 1.05 s to 2 s: drop=1" in t for t in texts), texts
     assert _ctl(str(out), "status").returncode == 2  # the run is over: no state file
 
 
