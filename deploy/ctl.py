@@ -15,16 +15,51 @@ from typing import Any
 
 from deploy.ctl_server import STATE_SUFFIX, state_path
 from deploy.live_actions import LINK_FIELDS
+from deploy.pki import CA_CERT, CERT, CTL_ROLE, common_name
 from deploy.scenario import PROCESS_ACTIONS, ScenarioError
 from protocol.keys import Keys
 from protocol.transport import zenoh_config
 from protocol.zenoh_bus import ZenohBus
 
 ANSWER_TIMEOUT_S = 30.0
+CONNECT_TIMEOUT_MS = 3000
+"""How long ``ctl`` tries to open its session to the run's router (loopback or a LAN: a
+refused TLS handshake or nothing listening ends it; the run's own processes try longer)."""
 
 
 class CtlError(RuntimeError):
     """No answer from the run, or the run refused the action."""
+
+
+class CtlRefused(CtlError):
+    """The credentials cannot work: no identity for a secure run, one that is not ``ctl``, one
+    of another CA, or a session the run's TLS refused (exit status 2)."""
+
+
+def check_identity(state: dict[str, Any], identity: Path | None) -> None:
+    """Refuse at once what the run's mutual TLS or access control would refuse after a wait:
+    no identity for a secure run, one that is not the ``ctl`` role, one of another CA."""
+    secure = any(str(e).startswith("tls/") for e in state["endpoints"])
+    if identity is None:
+        if secure:
+            raise CtlRefused(
+                f"run {state['run']} is secure (mutual TLS): ctl needs an identity; give --keys DIR "
+                "(the ctl identity the run's supervisor made, or one `formations keys issue` made for role ctl)"
+            )
+        return
+    try:
+        role = common_name((identity / CERT).read_bytes())
+        ca = (identity / CA_CERT).read_bytes()
+    except (OSError, ValueError) as error:
+        raise CtlRefused(f"--keys {identity}: not a readable identity ({error})") from None
+    if role != CTL_ROLE:
+        raise CtlRefused(
+            f"--keys {identity}: the identity is {role!r}, not {CTL_ROLE!r}: the run's access control "
+            "lets only the ctl identity ask; leave --keys out to use the run's"
+        )
+    own = Path(state["keys"]) / CA_CERT if state.get("keys") else None
+    if own is not None and own.is_file() and own.read_bytes() != ca:
+        raise CtlRefused(f"--keys {identity}: its CA is not run {state['run']}'s: the run's mutual TLS refuses it")
 
 
 def add_ctl_parser(sub: Any) -> None:
@@ -97,10 +132,18 @@ def read_state(run: Path) -> dict[str, Any]:
 def ask(state: dict[str, Any], request: dict[str, Any], keys: Path | None, timeout_s: float) -> dict[str, Any]:
     """The supervisor's answer to ``request``; CtlError if none comes (refused, or no run)."""
     identity = keys if keys is not None else (Path(state["keys"]) if state.get("keys") else None)
+    check_identity(state, identity)
     try:
-        bus = ZenohBus(zenoh_config("client", connect=list(state["endpoints"]), identity=identity))
+        config = zenoh_config("client", connect=list(state["endpoints"]), identity=identity)
+        config.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
+        bus = ZenohBus(config)
+    except ValueError as error:  # an identity directory that lacks a file
+        raise CtlRefused(str(error)) from None
     except Exception as error:  # noqa: BLE001 - zenoh's own error: the session did not open
-        raise CtlError(f"cannot reach the run at {', '.join(state['endpoints'])}: {error}") from None
+        raise CtlRefused(
+            f"cannot reach the run at {', '.join(state['endpoints'])} within {CONNECT_TIMEOUT_MS / 1000:g} s: "
+            f"its TLS refused these credentials, or it has ended ({error})"
+        ) from None
     try:
         for reply in bus.session.get(Keys(state["run"]).ctl(), payload=json.dumps(request).encode(), timeout=timeout_s):
             if reply.ok is not None:
@@ -114,10 +157,12 @@ def ask(state: dict[str, Any], request: dict[str, Any], keys: Path | None, timeo
 
 
 def ctl_command(args: argparse.Namespace) -> int:
-    """``formations ctl``: 0 done, 2 a refused action (bad input), 3 no answer."""
+    """``formations ctl``: 0 done, 2 a refused action or credentials (bad input), 3 no answer."""
     state = read_state(args.run)
     try:
         answer = ask(state, request_of(args), args.keys, args.timeout)
+    except CtlRefused as error:
+        raise ScenarioError(f"ctl: {error}") from None
     except CtlError as error:
         print(f"formations ctl: {error}")
         return 3

@@ -22,6 +22,21 @@ def _ctl(*argv: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*FORMATIONS, "ctl", *argv], capture_output=True, text=True, timeout=120)
 
 
+REFUSAL_BOUND_S = 8.0
+"""A refused ctl ends within this (its session's connect timeout is 3 s; the rest is start-up)."""
+
+
+def _refused(*argv: str) -> str:
+    """Run a ctl that must be refused: exit status 2, within REFUSAL_BOUND_S; its message."""
+    started = time.monotonic()
+    done = _ctl(*argv)
+    took = time.monotonic() - started
+    assert done.returncode == 2 and done.stderr.startswith("formations: ctl: "), (done.returncode, done.stderr)
+    assert took < REFUSAL_BOUND_S, f"ctl {' '.join(argv)} took {took:.1f} s to be refused: {done.stderr}"
+    assert "Traceback" not in done.stderr
+    return done.stderr
+
+
 @pytest.mark.multiprocess
 def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Path) -> None:
     scenario = formations.load(
@@ -46,22 +61,22 @@ def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Pat
         assert done.returncode == 2 and "no link fault on robot 0 -> robot 2" in done.stderr, done.stderr
         refused = _ctl(str(out), "kill", "9")
         assert refused.returncode == 2 and "no robot 9" in refused.stderr
-        # another member's identity: the access control refuses its query
+        # refusals come in a few seconds, with exit status 2 and what is wrong
         robot = Path(state["keys"]).parent / "robot-2"
-        denied = _ctl(str(out), "--keys", str(robot), "--timeout", "3", "kill", "2")
-        assert denied.returncode == 3 and "no answer" in denied.stdout
-        # no identity at all: the run's mutual TLS admits no session
-        bare = tmp_path / "bare.run.json"
+        denied = _refused(str(out), "--keys", str(robot), "kill", "2")
+        assert "the identity is 'robot-2', not 'ctl'" in denied
+        bare = tmp_path / "bare.run.json"  # no identity at all for a secure run
         bare.write_text(json.dumps({**state, "keys": None}))
-        unknown = _ctl(str(bare), "--timeout", "3", "kill", "2")
-        assert unknown.returncode == 3 and "cannot reach the run" in unknown.stdout
-        # a ctl identity of another CA: refused by the run's mutual TLS
-        other = tmp_path / "other"
+        assert "is secure (mutual TLS): ctl needs an identity" in _refused(str(bare), "kill", "2")
+        other = tmp_path / "other"  # a ctl identity of another CA
         subprocess.run([*FORMATIONS, "keys", "init", str(other)], check=True, capture_output=True)
         issue = ["keys", "issue", str(other), "ctl", "--out", str(tmp_path / "ctl"), "--run", state["run"]]
         subprocess.run([*FORMATIONS, *issue, "--robots", "0,1,2,3"], check=True, capture_output=True)
-        foreign = _ctl(str(out), "--keys", str(tmp_path / "ctl"), "--timeout", "3", "kill", "2")
-        assert foreign.returncode == 3 and "cannot reach the run" in foreign.stdout
+        foreign = _refused(str(out), "--keys", str(tmp_path / "ctl"), "kill", "2")
+        assert "its CA is not run" in foreign
+        # the same foreign identity, with nothing to compare its CA to: the run's TLS refuses it
+        refused = _refused(str(bare), "--keys", str(tmp_path / "ctl"), "kill", "2")
+        assert "cannot reach the run at tls/" in refused and "TLS refused these credentials" in refused
         run.step(5)
     assert not state_file.exists()  # the state file goes with the run
     final = read_recording(out)

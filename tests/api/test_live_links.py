@@ -33,7 +33,9 @@ def _drive(run: formations.LiveRun | formations.InProcessLiveRun) -> list[float]
     return [cut, restored, delayed]
 
 
-LINK_COUNTERS = ("received", "stale", "dropped", "delayed", "duplicated", "reordered", "leader_losses")
+LINK_COUNTERS = ("dropped", "delayed", "duplicated", "reordered", "leader_losses")
+"""The fault model's counts (``received`` counts physical arrivals: in a distributed run a
+message the model does not wait for may come in before the last tick's diagnostics or after)."""
 
 
 def _counters(path: Path) -> dict[int, dict[str, int]]:
