@@ -73,6 +73,13 @@ def add_ctl_parser(sub: Any) -> None:
         "--keys", type=Path, metavar="DIR", help="the identity to use (default: the one the run's supervisor made)"
     )
     ctl.add_argument("--timeout", type=float, default=ANSWER_TIMEOUT_S, metavar="S", help="longest wait for the answer")
+    ctl.add_argument(
+        "--at",
+        type=float,
+        metavar="T",
+        help="lockstep: apply it while the world holds before the tick of T s (the same tick in every run; "
+        "refused if the run is past it)",
+    )
     actions = ctl.add_subparsers(dest="action", required=True, metavar="ACTION")
     for name in PROCESS_ACTIONS:
         actions.add_parser(name, help=f"{name} a robot's process").add_argument("robot", type=int)
@@ -103,6 +110,13 @@ def add_ctl_parser(sub: Any) -> None:
 
 
 def request_of(args: argparse.Namespace) -> dict[str, Any]:
+    request = _action_request(args)
+    if getattr(args, "at", None) is not None and args.action != "status":
+        request["at_s"] = args.at
+    return request
+
+
+def _action_request(args: argparse.Namespace) -> dict[str, Any]:
     if args.action in PROCESS_ACTIONS:
         return {"action": args.action, "robot": args.robot}
     if args.action == "switch":

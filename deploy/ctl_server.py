@@ -71,6 +71,8 @@ class CtlServer:
                 _answer(query, {"ok": True, "tick": sup.tick, "t_s": round(sup.tick * sup.config.dt, 9)})
                 return
             action = action_from_request(request, self._robots, self._radius)
+            if request.get("at_s") is not None:
+                action.at_tick = self._at_tick(float(request["at_s"]))
         except (ScenarioError, ValueError) as error:
             _answer(query, {"ok": False, "error": str(error)})
             return
@@ -85,6 +87,23 @@ class CtlServer:
         with sup.changed:
             sup.actions.append(action)
             sup.changed.notify_all()
+
+    def _at_tick(self, at_s: float) -> int:
+        """The tick of ``--at``: the hold before it is where the action is applied."""
+        sup = self.supervisor
+        if sup.mode != "lockstep":
+            raise ScenarioError("--at: for lockstep runs (a realtime run's clock does not hold)")
+        tick = sup.scenario.tick_of(at_s)
+        if not 0 < tick <= sup.scenario.ticks:
+            raise ScenarioError(
+                f"--at {at_s:g}: the run's ticks are 1 to {sup.scenario.ticks} (dt {sup.config.dt:g} s)"
+            )
+        if tick <= sup.tick:
+            now_s = sup.tick * sup.config.dt
+            raise ScenarioError(
+                f"--at {at_s:g}: t = {at_s:g} s is past: the run is at t = {now_s:g} s; give a later --at"
+            )
+        return tick
 
     def close(self) -> None:
         self._queryable.undeclare()

@@ -61,6 +61,10 @@ class LiveAction:
     error: str | None = field(default=None, init=False)
     on_done: Callable[[LiveAction], None] | None = field(default=None, init=False)
     """Called once applied (``formations ctl``'s answer)."""
+    at_tick: int | None = field(default=None, init=False)
+    """Apply it at the hold before this tick (``formations ctl --at``; lockstep), else at once."""
+    hold_asked: bool = field(default=False, init=False)
+    """The world was asked to hold before ``at_tick``."""
 
     def apply(self, supervisor: Target) -> None:
         try:
@@ -85,9 +89,14 @@ class LiveAction:
     def describe(self) -> str:
         raise NotImplementedError
 
+    sent_ahead = True
+    """A message to the agents (a team or link command) with its tick in it: with ``at_tick`` it
+    goes out at once, long before its tick, as a scenario's schedule does (a process fault
+    waits for the hold before ``at_tick``)."""
 
-def _now_tick(supervisor: Target) -> int:
-    return supervisor.tick
+    def now_tick(self, supervisor: Target) -> int:
+        """The tick the world holds before when it is applied (``at_tick`` if stated)."""
+        return supervisor.tick if self.at_tick is None else self.at_tick
 
 
 @dataclass
@@ -98,7 +107,7 @@ class Switch(LiveAction):
     relations: tuple[Relation, ...] = ()
 
     def perform(self, supervisor: Target) -> float:
-        tick = _now_tick(supervisor) + 1
+        tick = self.now_tick(supervisor) + 1
         t_s = round(tick * supervisor.config.dt, 9)
         seq = supervisor.commands + 1
         supervisor.event(f"live: switch to {self.formation} at t = {t_s:g} s (team command {seq})")
@@ -124,7 +133,7 @@ class MoveTarget(LiveAction):
             raise ScenarioError(
                 f"move_target: ({self.x:g}, {self.y:g}) is outside the arena {list(supervisor.config.world.bounds)}"
             )
-        tick = _now_tick(supervisor) + 1
+        tick = self.now_tick(supervisor) + 1
         t_s = round(tick * supervisor.config.dt, 9)
         seq = supervisor.commands + 1
         supervisor.event(f"live: target to ({self.x:g}, {self.y:g}) at t = {t_s:g} s (team command {seq})")
@@ -155,7 +164,7 @@ class SetLink(LiveAction):
     until_s: float | None = None
 
     def perform(self, supervisor: Target) -> float:
-        tick = _now_tick(supervisor) + 1
+        tick = self.now_tick(supervisor) + 1
         t_s = round(tick * supervisor.config.dt, 9)
         try:
             rule = FaultRule(
@@ -185,7 +194,7 @@ class RestoreLink(LiveAction):
     receiver: str = "*"
 
     def perform(self, supervisor: Target) -> float:
-        tick = _now_tick(supervisor) + 1
+        tick = self.now_tick(supervisor) + 1
         t_s = round(tick * supervisor.config.dt, 9)
         ended = 0
         faults: list[FaultRule] = []
@@ -217,13 +226,14 @@ class ProcessAction(LiveAction):
 
     robot: int = 0
     action: str = "kill"
+    sent_ahead = False
 
     def perform(self, supervisor: Target) -> float:
         if self.action not in PROCESS_ACTIONS:
             raise ScenarioError(f"unknown process action {self.action!r}: one of {', '.join(PROCESS_ACTIONS)}")
         if not supervisor.has_robot(self.robot):
             raise ScenarioError(f"no robot {self.robot} in this run")
-        t_s = round(_now_tick(supervisor) * supervisor.config.dt, 9)
+        t_s = round(self.now_tick(supervisor) * supervisor.config.dt, 9)
         supervisor.event(f"live: {self.action} robot {self.robot} at t = {t_s:g} s")
         supervisor.process_fault(ProcessFault(self.robot, t_s, self.action))
         return t_s

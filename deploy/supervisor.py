@@ -282,21 +282,44 @@ class Supervisor:
         self._last_link = command
         self.bus.publish(self.keys.team_link(), encode(command))
 
+    def _due(self, action: LiveAction, holding: int | None) -> bool:
+        """Whether the loop has something to do with ``action`` now."""
+        if action.at_tick is not None:
+            return holding is not None or not action.hold_asked
+        return not self.hold.at_holds or holding is not None
+
     def _apply_actions(self, holding: int | None) -> None:
-        """Apply the queued live actions at this hold (a driven lockstep run) or now."""
-        if self.hold.at_holds and holding is None:
-            return
+        """Apply the queued live actions: at this hold (a driven lockstep run), at the hold
+        before their stated tick (``at_tick``), or now."""
         with self.changed:
             actions, self.actions = self.actions, []
+        waiting: list[LiveAction] = []
         for action in actions:
-            action.apply(self)
+            if action.at_tick is None:
+                if self.hold.at_holds and holding is None:
+                    waiting.append(action)
+                else:
+                    action.apply(self)
+            elif holding == action.at_tick or (action.sent_ahead and self.tick < action.at_tick):
+                action.apply(self)
+            elif self.tick >= action.at_tick or (holding is not None and holding > action.at_tick):
+                at_s, now_s = action.at_tick * self.config.dt, self.tick * self.config.dt
+                action.fail(f"t = {at_s:g} s is past: the run is at t = {now_s:g} s; give a later --at")
+            else:
+                if not action.hold_asked:  # the world holds before that tick, if it is not there yet
+                    self.bus.publish(self.keys.control(), encode(Control(action="hold-at", tick=action.at_tick)))
+                    action.hold_asked = True
+                waiting.append(action)
+        if waiting:
+            with self.changed:
+                self.actions[:0] = waiting
 
     def _idle(self) -> bool:
         """Nothing for the loop to do until a callback or the script wakes it."""
         if self.watch.changes:
             return False
         holding = self.hold.holding
-        if self.actions and (not self.hold.at_holds or holding is not None):
+        if any(self._due(action, holding) for action in self.actions):
             return False
         return holding is None or not self.hold.may_go(holding)
 

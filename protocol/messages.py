@@ -295,9 +295,11 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
 
     In lockstep the world also ``hold``s before a tick on which a process fault
     is due, until the supervisor has applied it and says ``go`` (same tick):
-    the fault then falls between the same two ticks in every run."""
+    the fault then falls between the same two ticks in every run.  The supervisor's
+    ``hold-at`` asks a lockstep world to hold before ``tick`` too (a live action stated for
+    that tick, ``formations ctl --at``)."""
 
-    action: Literal["start", "end", "hold", "go"]
+    action: Literal["start", "end", "hold", "go", "hold-at"]
     tick: Tick = 0
     missed: int = 0
     """At the end: robot-ticks whose command was not there in time (the robot held or stopped)."""

@@ -119,6 +119,8 @@ class WorldProcess:
                     self.world.set_alive(robot, False)
             self.released.add(control.tick)
             self.go.notify_all()
+        elif control.action == "hold-at" and not self.realtime:
+            self._holds.add(control.tick)  # too late if the tick has begun: the supervisor sees it
 
     def _hold(self, tick: int) -> None:
         """Lockstep: wait before ``tick`` until the supervisor has applied its process faults."""
@@ -184,7 +186,7 @@ class WorldProcess:
     def run(self, ticks: int) -> None:
         """Run the clock through tick ``ticks``, then publish ``run/control`` end."""
         self._start = time.monotonic()
-        self._holds = set(self.config.hold_ticks) if not self.realtime else set()
+        self._holds |= set(self.config.hold_ticks) if not self.realtime else set()
         self._timed_from = WARMUP_TICKS if self.realtime else 1
         self._clock = [math.nan, math.nan]  # begin of tick timed_from, begin of the latest tick
         run_ticks(self.world, ticks, self)

@@ -116,3 +116,50 @@ def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
             run.wait()
     assert run.returncode in (0, 3), stderr
     assert [r.formation for r in read_recording(out).architectures][-1] == "column"
+
+
+def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str]:
+    """A free-running lockstep run of the command line, with a kill and a switch from ctl at
+    stated times (both asked at once, before the run gets there), then one already past."""
+    argv = [*FORMATIONS, "run", "fig9-diamond-column", "--mode", "lockstep", "--duration", "120", "--quiet"]
+    run = subprocess.Popen([*argv, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    asks: list[subprocess.Popen[str]] = []
+    try:
+        state = out.with_name(out.name + ".run.json")
+        for _ in range(1200):
+            if state.exists() or run.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert state.exists(), run.communicate(timeout=60)
+        for action in (["--at", "60", "kill", "0"], ["--at", "80", "switch", "line", "--robots", "1,3,2,0"]):
+            asks.append(
+                subprocess.Popen(
+                    [*FORMATIONS, "ctl", str(out), *action], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+                )
+            )
+        answers = [ask.communicate(timeout=120) for ask in asks]
+        for ask, (stdout, stderr) in zip(asks, answers, strict=True):
+            assert ask.returncode == 0, (stdout, stderr)
+        late = _ctl(str(out), "--at", "0.5", "kill", "1")
+        stdout, stderr = run.communicate(timeout=300)
+    finally:
+        for process in [*asks, run]:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    assert run.returncode == 0, (stdout, stderr)
+    assert late.returncode == 2 and "t = 0.5 s is past: the run is at t = " in late.stderr, late.stderr
+    return answers[0][0].strip(), answers[1][0].strip(), late.stderr
+
+
+@pytest.mark.multiprocess
+def test_ctl_at_a_stated_time_gives_the_same_truth_in_every_free_running_run(tmp_path: Path) -> None:
+    first = _free_running_with_ctl_at(tmp_path / "a.mcap")
+    second = _free_running_with_ctl_at(tmp_path / "b.mcap")
+    assert first[:2] == second[:2] == ("kill robot 0: at t = 60 s", "switch to line: at t = 80.05 s")
+    a, b = read_recording(tmp_path / "a.mcap"), read_recording(tmp_path / "b.mcap")
+    assert len(a.truths) == 2401 and a.truths == b.truths  # bit for bit
+    assert a.truths[1199].robots[0].alive and not a.truths[1200].robots[0].alive  # dead from tick 1200 on
+    switch = a.architectures[-1]
+    assert switch.formation == "line" and switch.t == pytest.approx(80.05)
+    assert {r.id: r.leader for r in switch.robots} == {1: None, 3: 1, 2: 3, 0: 2}
