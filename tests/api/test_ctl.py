@@ -109,6 +109,8 @@ def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
         assert state.exists(), run.communicate(timeout=60)
         done = _ctl(str(out), "switch", "column")
         assert done.returncode == 0 and done.stdout.startswith("switch to column: at t = "), done.stderr
+        held = _ctl(str(out), "--at", "7", "kill", "0")  # a realtime clock does not hold
+        assert held.returncode == 2 and "--at: for lockstep runs" in held.stderr, held.stderr
         stdout, stderr = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
