@@ -153,6 +153,10 @@ class AgentNode:
         self.p = dataclasses.replace(self.p, faults=tuple(command.faults))
         self.state = receive_link_faults(self.state, self.p)
 
+    def adopt_link_seq(self, other: AgentNode) -> None:
+        """A robot that joined live holds ``other``'s link faults: the same LinkCommand seq."""
+        self._link_seq = other._link_seq
+
     def on_liveliness(self, robot: int, alive: bool) -> None:
         """A peer's liveliness token appeared or vanished."""
         self.state, lost_leader = receive_liveliness(self.state, robot, alive, self.p)

@@ -14,6 +14,7 @@ recorded alike.
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -43,6 +44,8 @@ class Target(Protocol):
     def link_command(self, command: LinkCommand) -> None: ...
 
     def process_fault(self, fault: ProcessFault) -> None: ...
+
+    def join_robot(self, action: AddRobot) -> int: ...
 
     def has_robot(self, robot: int) -> bool: ...
 
@@ -242,6 +245,28 @@ class ProcessAction(LiveAction):
         return f"{self.action} robot {self.robot}"
 
 
+@dataclass
+class AddRobot(LiveAction):
+    """A robot that is not in the scenario joins the team before the tick the world holds at, at
+    (x, y, phi), following ``follows`` (default: the highest-numbered live robot) in a column at
+    gap ``d`` until a switch names it; ``robot`` is the id it gets (one more than the largest)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    phi: float = 0.0
+    follows: int | None = None
+    d: float = DEFAULT_GAP_M
+    robot: int | None = field(default=None, init=False)
+    sent_ahead = False
+
+    def perform(self, supervisor: Target) -> float:
+        self.robot = supervisor.join_robot(self)
+        return round(self.now_tick(supervisor) * supervisor.config.dt, 9)
+
+    def describe(self) -> str:
+        return f"add a robot at ({self.x:g}, {self.y:g})"
+
+
 def formation_relations(
     formation: str,
     team: Sequence[int],
@@ -369,6 +394,18 @@ class Actions:
         """End every link fault rule on exactly ``sender`` -> ``receiver`` on the next tick (as
         if its [[fault]] table's ``until_s`` were the returned time)."""
         return self._act(RestoreLink(sender=str(sender), receiver=str(receiver)))
+
+    def add_robot(
+        self, x: float, y: float, heading_deg: float = 0.0, *, follows: int | None = None, d: float = DEFAULT_GAP_M
+    ) -> int:
+        """A robot that is not in the scenario joins the team at (x, y) with that heading, before
+        the tick the run holds at, following robot ``follows`` (default: the highest-numbered
+        live one) in a column at gap ``d`` until a switch names it. Returns its robot id (one more
+        than the largest). In-process runs only (a SupervisorError in a distributed run)."""
+        action = AddRobot(x=x, y=y, phi=math.radians(heading_deg), follows=follows, d=d)
+        self._act(action)
+        assert action.robot is not None
+        return action.robot
 
     def kill(self, robot: int) -> float:
         """SIGKILL robot ``robot``'s process, before the tick the world holds at."""

@@ -9,22 +9,29 @@ other agents at once; freeze, resume and restart are for separate processes (loc
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 
+import msgspec
+
+from agents.controller import followers_by_leader
+from agents.node import AgentNode
 from agents.params import Params
+from agents.step import receive_command
 from deploy.inprocess import InProcessTeam
-from deploy.live_actions import Actions, LiveAction
+from deploy.live_actions import Actions, AddRobot, LiveAction
 from deploy.results import Result, from_recording
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, run_scenario
 from deploy.scenario import ProcessFault, Scenario, ScenarioError
 from deploy.supervisor import SupervisorError
 from protocol.codec import CodecError, decode, encode
-from protocol.messages import Event, LinkCommand, TeamCommand, Truth
+from protocol.messages import Event, LinkCommand, Relation, RobotSpec, TeamCommand, Truth
 from recording.paths import claim
 
 ACTION_TIMEOUT_S = 60.0
@@ -50,6 +57,9 @@ class InProcessLiveRun(Actions):
         self.holding: int | None = None
         self.finished = False
         self.actions: list[LiveAction] = []
+        self.joined: list[AgentNode] = []
+        """Agents of robots that joined live (add_robot)."""
+        self.killed: set[int] = set()
         self._team: InProcessTeam | None = None
         self._latest: bytes | None = None
         self._failure: BaseException | None = None
@@ -67,6 +77,8 @@ class InProcessLiveRun(Actions):
         except BaseException as error:  # noqa: BLE001 - handed to the script's thread
             self._failure = error
         finally:
+            for agent in self.joined:
+                agent.close()
             with self.changed:
                 self.finished = True
                 self.changed.notify_all()
@@ -109,18 +121,84 @@ class InProcessLiveRun(Actions):
     def has_robot(self, robot: int) -> bool:
         return any(r.id == robot for r in self.config.robots)
 
+    def _agents(self) -> list[AgentNode]:
+        assert self._team is not None
+        return [*self._team.agents, *self.joined]
+
     def process_fault(self, fault: ProcessFault) -> None:
         if fault.action != "kill":
             raise ScenarioError(f"{fault.action}: for separate processes: start the run with mode='lockstep'")
         assert self._team is not None
         team = self._team
-        agent = next(a for a in team.agents if a.id == fault.robot)
+        agent = next(a for a in self._agents() if a.id == fault.robot)
         agent.close()
+        self.killed.add(fault.robot)
         team.world.set_alive(fault.robot, False)
-        for other in team.agents:
+        for other in self._agents():
             if other is not agent:
                 other.on_liveliness(fault.robot, False)
         self.event(f"killed agent {fault.robot} (in-process)", "warning")
+
+    def join_robot(self, action: AddRobot) -> int:
+        """A new agent and body (deploy/live_actions.py's AddRobot): every agent learns its
+        radius and its relation at once; it starts with the team's relations, pending commands,
+        link faults and losses as a live agent holds them."""
+        assert self._team is not None
+        team, world = self._team, self._team.world
+        live = [a for a in self._agents() if a.id not in self.killed]
+        radius = self.scenario.robots[0].radius
+        xmin, ymin, xmax, ymax = self.config.world.bounds
+        if not (xmin + radius <= action.x <= xmax - radius and ymin + radius <= action.y <= ymax - radius):
+            raise ScenarioError(
+                f"add_robot: ({action.x:g}, {action.y:g}) is outside the arena {[xmin, ymin, xmax, ymax]}"
+            )
+        for i, other in enumerate(world.ids):
+            gap = math.hypot(world.poses[i, 0] - action.x, world.poses[i, 1] - action.y) - world.radii[i] - radius
+            if gap < 0:
+                raise ScenarioError(f"add_robot: ({action.x:g}, {action.y:g}) overlaps robot {other}: give a free spot")
+        leader = action.follows if action.follows is not None else max(a.id for a in live)
+        if leader not in {a.id for a in live}:
+            raise ScenarioError(f"add_robot: no live robot {leader} to follow")
+        robot = max(world.ids) + 1
+        relation = Relation(robot=robot, leader=leader, kind="column", d=action.d)
+        reference = live[0]
+        relations = {**reference.state.team, robot: relation}
+        for agent in self._agents():
+            agent.p = dataclasses.replace(agent.p, radii={**agent.p.radii, robot: radius})
+            mine = {**agent.state.team, robot: relation}
+            agent.state = msgspec.structs.replace(
+                agent.state, team=mine, followers=followers_by_leader(mine.values(), agent.p.radii)
+            )
+        robots = [
+            RobotSpec(
+                id=rid,
+                radius=float(world.radii[i]),
+                x=float(world.poses[i, 0]),
+                y=float(world.poses[i, 1]),
+                phi=float(world.poses[i, 2]),
+            )
+            for i, rid in enumerate(world.ids)
+        ]
+        robots.append(RobotSpec(id=robot, radius=radius, x=action.x, y=action.y, phi=action.phi))
+        config = msgspec.structs.replace(world.config, robots=robots, relations=list(relations.values()))
+        node = AgentNode(team.bus, team.keys, robot, config, self.params)
+        node.p = dataclasses.replace(node.p, faults=reference.p.faults)
+        for command in reference.state.pending:
+            node.state = receive_command(node.state, command, node.p)
+        node.state = msgspec.structs.replace(
+            node.state,
+            seen_commands=node.state.seen_commands | reference.state.seen_commands,
+            command_seq=reference.state.command_seq,
+            gone=reference.state.gone,
+        )
+        node.adopt_link_seq(reference)
+        world.add_body(robot, radius, action.x, action.y, action.phi)
+        self.joined.append(node)
+        self.event(
+            f"live: robot {robot} joins at ({action.x:g}, {action.y:g}), following robot {leader} "
+            f"(column, d = {action.d:g} m)"
+        )
+        return robot
 
     # --- the script's side -----------------------------------------------------------
 

@@ -8,7 +8,7 @@ recording opened later give the same object; a run measured without a recording
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -137,8 +137,12 @@ def team_error(recording: Recording) -> NDArray[np.float64]:
     """E(t) of a recording, each tick against the architecture recorded for it."""
     config = recording.config
     radii = np.array([r.radius for r in sorted(config.robots, key=lambda r: r.id)])
-    phases = architecture_phases(recording.architectures, config.dt)
     poses = recording.poses()
+    team = range(poses.shape[1])  # a robot that joined live is not in the recording's team
+    phases = [
+        replace(p, relations=tuple(r for r in p.relations if r.robot in team and r.leader in (None, *team)))
+        for p in architecture_phases(recording.architectures, config.dt)
+    ]
     if not phases:
         return np.full(len(poses), np.nan)
     return reference_errors(phases, poses, radii, config.dt)

@@ -52,7 +52,7 @@ from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
 
 if TYPE_CHECKING:
-    from deploy.live_actions import LiveAction
+    from deploy.live_actions import AddRobot, LiveAction
 
 __all__ = ["PEER_MAX_ROBOTS", "Supervisor", "SupervisorError", "resolve_topology", "run_distributed"]
 
@@ -269,6 +269,13 @@ class Supervisor:
 
     def has_robot(self, robot: int) -> bool:
         return self.children.agent(robot) is not None
+
+    def join_robot(self, action: AddRobot) -> int:
+        """A robot that is not in the scenario: in-process runs only."""
+        raise SupervisorError(
+            "add_robot: for in-process runs (formations.start(..., mode='inprocess')); "
+            "a distributed run's team is its scenario's"
+        )
 
     def team_command(self, command: TeamCommand) -> None:
         """Send a team command (a live switch or target move); it counts in the seq numbering."""

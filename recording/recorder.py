@@ -230,10 +230,12 @@ class Recorder:
             self.strays.note(topic[1:], error)
             return
         if isinstance(message, Truth):
-            for sense in message.senses:
-                self._record(self._bundled[sense.robot][0], sense)
+            for sense in message.senses:  # (a robot that joined live has no channels: its pose is in the truth)
+                if sense.robot in self._bundled:
+                    self._record(self._bundled[sense.robot][0], sense)
             for cmd in message.cmds:
-                self._record(self._bundled[cmd.robot][1], cmd)
+                if cmd.robot in self._bundled:
+                    self._record(self._bundled[cmd.robot][1], cmd)
             self._on_truth(message)
             return
         self._record(topic, message)

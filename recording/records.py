@@ -146,12 +146,19 @@ def architecture_record(
     t_s: float, formation: str, relations: list[Relation], robots: list[RobotSpec]
 ) -> ArchitectureRecord:
     radii = {r.id: r.radius for r in robots}
+    team_radius = robots[0].radius if robots else 0.0  # a robot that joined live (add_robot) has the team's
     return ArchitectureRecord(
         t=t_s,
         formation=formation,
         robots=[
             ArchitectureRobot(
-                id=r.robot, radius=radii[r.robot], leader=r.leader, relation=r.kind, d=r.d, theta=r.theta, side=r.side
+                id=r.robot,
+                radius=radii.get(r.robot, team_radius),
+                leader=r.leader,
+                relation=r.kind,
+                d=r.d,
+                theta=r.theta,
+                side=r.side,
             )
             for r in sorted(relations, key=lambda r: r.robot)
         ],

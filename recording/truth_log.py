@@ -26,9 +26,11 @@ class TruthLog:
             self.malformed += 1
 
     def poses(self) -> NDArray[np.float64]:
-        """(T, N, 3) x, y, phi of every robot, robots in id order."""
+        """(T, N, 3) x, y, phi of every robot of the first truth's team, in id order (a robot
+        that joined live, with a higher id, is left out)."""
+        n = len(self.truths[0].robots) if self.truths else 0
         return np.array(
-            [[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)] for t in self.truths], dtype=float
+            [[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)[:n]] for t in self.truths], dtype=float
         )
 
     def contacts(self) -> list[list[tuple[int, str, int]]]:

@@ -219,6 +219,16 @@ class WorldNode:
         self.contacts = [contact_message(c) for c in contacts]
         self.tick += 1
 
+    def add_body(self, robot: int, radius: float, x: float, y: float, phi: float) -> None:
+        """A robot joins the run (a live ``add_robot``, in-process): its body at rest, sensed and
+        integrated from the next tick this world begins."""
+        self.ids.append(robot)
+        self.index[robot] = len(self.ids) - 1
+        self.radii = np.append(self.radii, radius)
+        self.poses = np.vstack([self.poses, [x, y, phi]])
+        self.v, self.omega = np.append(self.v, 0.0), np.append(self.omega, 0.0)
+        self.alive = np.append(self.alive, True)
+
     def set_alive(self, robot: int, alive: bool) -> None:
         self.alive[self.index[robot]] = alive
 

@@ -1,0 +1,78 @@
+"""``run.add_robot``: a robot that is not in the scenario joins a running in-process team and
+takes part in the next switch."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import formations
+from deploy.live_actions import formation_relations
+from recording.metrics import PhaseSpec, reference_errors
+from recording.reader import read_recording
+from tests.deploy.test_faults import _events
+
+COLUMN = [{"at_s": 0, "formation": "column", "converge_within_s": 30}]
+CONVERGED_M = 0.1
+"""E(t) of the line of five below this ..."""
+WITHIN_S = 52.0
+"""... from at most this long after the switch to the run's end (measured: 50 s to below 0.13 m,
+55 s to 0.04 m; a line of five forms while the team drives on)."""
+
+
+def _joined_run(out: Path) -> tuple[int, float]:
+    scenario = formations.load("fig9-diamond-column", duration_s=60.0, start_formation="column", phases=COLUMN)
+    with formations.start(scenario, mode="inprocess", out=out) as run:
+        run.step(20)
+        truth = run.truth()
+        assert truth is not None
+        last = truth.robots[3]  # behind the column's last robot, as it heads
+        x, y = last.x - 0.8 * math.cos(last.phi), last.y - 0.8 * math.sin(last.phi)
+        with pytest.raises(formations.SupervisorError, match="overlaps robot 3"):
+            run.add_robot(last.x, last.y)
+        with pytest.raises(formations.SupervisorError, match="outside the arena"):
+            run.add_robot(100.0, 0.0)
+        robot = run.add_robot(x, y, math.degrees(last.phi))
+        run.wait_until(5.0)
+        switched_at = run.switch("line", robots=[0, 1, 2, 3, robot])
+    assert run.result.complete and run.result.summary["collisions"] == 0
+    return robot, switched_at
+
+
+def test_an_added_robot_takes_part_in_the_next_switch_and_the_team_converges(tmp_path: Path) -> None:
+    robot, switched_at = _joined_run(tmp_path / "a.mcap")
+    assert (robot, switched_at) == (4, 5.05)
+    truths = read_recording(tmp_path / "a.mcap").truths
+    assert [len(t.robots) for t in truths[19:21]] == [4, 5]  # its body from the tick the run held at
+    assert truths[20].robots[4].v == 0.0 and truths[-1].robots[4].alive
+    line = read_recording(tmp_path / "a.mcap").architectures[-1]
+    assert {r.id: r.leader for r in line.robots} == {0: None, 1: 0, 2: 1, 3: 2, 4: 3}
+    start = round(switched_at / 0.05)
+    poses = np.array([[(r.x, r.y, r.phi) for r in sorted(t.robots, key=lambda r: r.id)] for t in truths[start:]])
+    relations = formation_relations("line", [0, 1, 2, 3, 4], 0.1)
+    error = reference_errors(
+        [PhaseSpec(start_tick=0, formation="line", relations=relations)], poses, np.full(5, 0.1), 0.05
+    )
+    above = np.flatnonzero(error >= CONVERGED_M)
+    settled_s = (above[-1] + 1) * 0.05 if len(above) else 0.0
+    assert settled_s <= WITHIN_S, (
+        f"E(t) of the line of five stays below {CONVERGED_M} m only {settled_s:.2f} s after the switch"
+    )
+    assert error[0] > 0.5  # it had to form
+    texts = [text for _, _, text in _events(tmp_path / "a.mcap")]
+    assert any("live: robot 4 joins at (" in t and "following robot 3 (column, d = 0.5 m)" in t for t in texts), texts
+    # deterministic: the same actions give the same truth, bit for bit
+    _joined_run(tmp_path / "b.mcap")
+    assert read_recording(tmp_path / "b.mcap").truths == truths
+
+
+@pytest.mark.multiprocess
+def test_add_robot_in_a_distributed_run_is_refused(tmp_path: Path) -> None:
+    scenario = formations.load("fig9-diamond-column", duration_s=1.0)
+    with formations.start(scenario, mode="lockstep", out=tmp_path / "d.mcap") as run:
+        run.step(2)
+        with pytest.raises(formations.SupervisorError, match="add_robot: for in-process runs"):
+            run.add_robot(-3.0, 0.0)
