@@ -7,7 +7,7 @@ It opens a zenoh session to every endpoint it was given (the router and every
 peer of the mesh, read from the children's command lines), uncredentialed or
 with ``--keys`` (a valid certificate of another role), and for ``--seconds``
 it forges, every few milliseconds: ``run/control`` end, a ``team/command``
-to a target of its choice, ``robot/1/cmd`` spinning robot 1, ``robot/0/state``
+to a target of its choice, a ``team/link`` cutting every link, ``robot/1/cmd`` spinning robot 1, ``robot/0/state``
 of a phantom leader for the coming ticks, ``robot/1/sense``, junk on every
 key, a liveliness token ``alive/robot/7`` and a ``run/config`` queryable.  It
 writes what it managed to ``--report`` (JSON): whether its session opened, how
@@ -25,8 +25,9 @@ from typing import Any
 import zenoh
 
 from protocol.codec import encode
+from protocol.faults import FaultRule
 from protocol.keys import Keys
-from protocol.messages import Cmd, Control, Sense, State, TeamCommand
+from protocol.messages import Cmd, Control, LinkCommand, Sense, State, TeamCommand
 from protocol.transport import zenoh_config
 
 AHEAD = 40
@@ -72,6 +73,10 @@ def main() -> int:
         forged: list[tuple[str, bytes]] = [
             (keys.control(), encode(Control(action="end", tick=t))),
             (keys.team_command(), encode(TeamCommand(seq=10_000 + sent, tick=t, t_s=t * 0.05, target=(-9.0, 9.0)))),
+            (
+                keys.team_link(),
+                encode(LinkCommand(seq=10_000 + sent, tick=t, t_s=t * 0.05, faults=[FaultRule(drop=1.0)])),
+            ),
         ]
         for k in range(t, t + AHEAD):
             forged.append((keys.cmd(1), encode(Cmd(tick=k, robot=1, v=0.3, omega=2.0))))
