@@ -19,8 +19,8 @@ COLUMN = [{"at_s": 0, "formation": "column", "converge_within_s": 30}]
 CONVERGED_M = 0.1
 """E(t) of the line of five below this ..."""
 WITHIN_S = 52.0
-"""... from at most this long after the switch to the run's end (measured: 50 s to below 0.13 m,
-55 s to 0.04 m; a line of five forms while the team drives on)."""
+"""... from at most this long after the switch to the run's end (measured: 46.4 s, E(t) 0.054 m
+at the end; a line of five forms while the team drives on)."""
 
 
 def _joined_run(out: Path) -> tuple[int, float]:
