@@ -46,13 +46,13 @@ from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
 from deploy.scenario import ProcessFault, Scenario
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, Event, TeamCommand, WorldTick
+from protocol.messages import Control, Event, LinkCommand, TeamCommand, WorldTick
 from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
 
 if TYPE_CHECKING:
-    from deploy.live_actions import LiveAction
+    from deploy.live_actions import AddRobot, LiveAction
 
 __all__ = ["PEER_MAX_ROBOTS", "Supervisor", "SupervisorError", "resolve_topology", "run_distributed"]
 
@@ -161,6 +161,10 @@ class Supervisor:
         lockstep run) or at once."""
         self.commands = len(schedule(scenario))  # the team commands sent so far (their seq)
         self._live_commands: list[TeamCommand] = []
+        self.link_faults = list(self.config.faults)
+        """The run's link faults as the agents hold them (the file's, then each live change)."""
+        self.link_commands = 0  # the link commands sent so far (their seq)
+        self._last_link: LinkCommand | None = None
         self.ctl: CtlServer | None = None
         payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: payload)
@@ -266,27 +270,63 @@ class Supervisor:
     def has_robot(self, robot: int) -> bool:
         return self.children.agent(robot) is not None
 
+    def join_robot(self, action: AddRobot) -> int:
+        """A robot that is not in the scenario: in-process runs only."""
+        raise SupervisorError(
+            "add_robot: for in-process runs (formations.start(..., mode='inprocess')); "
+            "a distributed run's team is its scenario's"
+        )
+
     def team_command(self, command: TeamCommand) -> None:
         """Send a team command (a live switch or target move); it counts in the seq numbering."""
         self.commands = max(self.commands, command.seq)
         self._live_commands.append(command)
         self.bus.publish(self.keys.team_command(), encode(command))
 
+    def link_command(self, command: LinkCommand) -> None:
+        """Send the run's link faults as changed live (``team/link``)."""
+        self.link_commands = max(self.link_commands, command.seq)
+        self._last_link = command
+        self.bus.publish(self.keys.team_link(), encode(command))
+
+    def _due(self, action: LiveAction, holding: int | None) -> bool:
+        """Whether the loop has something to do with ``action`` now."""
+        if action.at_tick is not None:
+            return holding is not None or not action.hold_asked
+        return not self.hold.at_holds or holding is not None
+
     def _apply_actions(self, holding: int | None) -> None:
-        """Apply the queued live actions at this hold (a driven lockstep run) or now."""
-        if self.hold.at_holds and holding is None:
-            return
+        """Apply the queued live actions: at this hold (a driven lockstep run), at the hold
+        before their stated tick (``at_tick``), or now."""
         with self.changed:
             actions, self.actions = self.actions, []
+        waiting: list[LiveAction] = []
         for action in actions:
-            action.apply(self)
+            if action.at_tick is None:
+                if self.hold.at_holds and holding is None:
+                    waiting.append(action)
+                else:
+                    action.apply(self)
+            elif holding == action.at_tick or (action.sent_ahead and self.tick < action.at_tick):
+                action.apply(self)
+            elif self.tick >= action.at_tick or (holding is not None and holding > action.at_tick):
+                at_s, now_s = action.at_tick * self.config.dt, self.tick * self.config.dt
+                action.fail(f"t = {at_s:g} s is past: the run is at t = {now_s:g} s; give a later --at")
+            else:
+                if not action.hold_asked:  # the world holds before that tick, if it is not there yet
+                    self.bus.publish(self.keys.control(), encode(Control(action="hold-at", tick=action.at_tick)))
+                    action.hold_asked = True
+                waiting.append(action)
+        if waiting:
+            with self.changed:
+                self.actions[:0] = waiting
 
     def _idle(self) -> bool:
         """Nothing for the loop to do until a callback or the script wakes it."""
         if self.watch.changes:
             return False
         holding = self.hold.holding
-        if self.actions and (not self.hold.at_holds or holding is not None):
+        if any(self._due(action, holding) for action in self.actions):
             return False
         return holding is None or not self.hold.may_go(holding)
 
@@ -316,6 +356,8 @@ class Supervisor:
                 if alive and self.resend_schedule and name.startswith("robot/"):
                     for command in [*schedule(self.scenario), *self._live_commands]:  # a rejoining agent needs them
                         self.bus.publish(self.keys.team_command(), encode(command))
+                    if self._last_link is not None:  # and the link faults as changed live
+                        self.bus.publish(self.keys.team_link(), encode(self._last_link))
                     self.resend_schedule = False
             if holding is not None and not self.resend_schedule and self.hold.may_go(holding):
                 self.hold.release(holding)

@@ -218,6 +218,21 @@ class TeamCommand(Message, frozen=True, kw_only=True, tag="command"):
     target: tuple[Finite, Finite] | None = None
 
 
+class LinkCommand(Message, frozen=True, kw_only=True, tag="link"):
+    """``team/link``: the run's link faults (protocol/faults.py) from now on, all of them.
+
+    The supervisor alone says it (a live link change, deploy/live_actions.py); an agent
+    applies the highest ``seq`` on receipt.  Each rule's own window (``from_s``, ``until_s``)
+    says when it acts, so the agents hold the same rules as a run whose scenario file had
+    them from the start: ``tick`` is the first tick the change acts on.
+    """
+
+    seq: int
+    tick: Tick
+    t_s: NonNegative
+    faults: list[FaultRule]
+
+
 class SensorSpec(msgspec.Struct, frozen=True, kw_only=True):
     """The IR ring: sensors at ``zeta`` (rad, from the heading), each a sector."""
 
@@ -280,9 +295,11 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
 
     In lockstep the world also ``hold``s before a tick on which a process fault
     is due, until the supervisor has applied it and says ``go`` (same tick):
-    the fault then falls between the same two ticks in every run."""
+    the fault then falls between the same two ticks in every run.  The supervisor's
+    ``hold-at`` asks a lockstep world to hold before ``tick`` too (a live action stated for
+    that tick, ``formations ctl --at``)."""
 
-    action: Literal["start", "end", "hold", "go"]
+    action: Literal["start", "end", "hold", "go", "hold-at"]
     tick: Tick = 0
     missed: int = 0
     """At the end: robot-ticks whose command was not there in time (the robot held or stopped)."""
@@ -298,7 +315,9 @@ class Control(Message, frozen=True, kw_only=True, tag="control"):
     the tick, as their liveliness tokens' end may reach it before the go or after."""
 
 
-AnyMessage = WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | RunConfig | Control | Event
+AnyMessage = (
+    WorldTick | Sense | State | Cmd | Diag | Truth | WorldMap | TeamCommand | LinkCommand | RunConfig | Control | Event
+)
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     WorldTick,
     Sense,
@@ -308,6 +327,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Truth,
     WorldMap,
     TeamCommand,
+    LinkCommand,
     RunConfig,
     Control,
     Event,

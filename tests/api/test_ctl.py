@@ -22,6 +22,21 @@ def _ctl(*argv: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*FORMATIONS, "ctl", *argv], capture_output=True, text=True, timeout=120)
 
 
+REFUSAL_BOUND_S = 8.0
+"""A refused ctl ends within this (its session's connect timeout is 3 s; the rest is start-up)."""
+
+
+def _refused(*argv: str) -> str:
+    """Run a ctl that must be refused: exit status 2, within REFUSAL_BOUND_S; its message."""
+    started = time.monotonic()
+    done = _ctl(*argv)
+    took = time.monotonic() - started
+    assert done.returncode == 2 and done.stderr.startswith("formations: ctl: "), (done.returncode, done.stderr)
+    assert took < REFUSAL_BOUND_S, f"ctl {' '.join(argv)} took {took:.1f} s to be refused: {done.stderr}"
+    assert "Traceback" not in done.stderr
+    return done.stderr
+
+
 @pytest.mark.multiprocess
 def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Path) -> None:
     scenario = formations.load(
@@ -38,24 +53,30 @@ def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Pat
         done = _ctl(str(state_file), "switch", "line", "--robots", "0,2,3")
         assert (done.returncode, done.stdout.strip()) == (0, "switch to line: at t = 1.05 s"), done.stderr
         assert _ctl(str(out), "status").stdout.strip() == "tick 20 (t = 1 s)"
+        done = _ctl(str(out), "link", "2", "3", "--drop", "1", "--until", "2")
+        assert (done.returncode, done.stdout.strip()) == (0, "link fault robot 2 -> robot 3: at t = 1.05 s"), (
+            done.stderr
+        )
+        done = _ctl(str(out), "link", "0", "2", "--restore")
+        assert done.returncode == 2 and "no link fault on robot 0 -> robot 2" in done.stderr, done.stderr
         refused = _ctl(str(out), "kill", "9")
         assert refused.returncode == 2 and "no robot 9" in refused.stderr
-        # another member's identity: the access control refuses its query
+        # refusals come in a few seconds, with exit status 2 and what is wrong
         robot = Path(state["keys"]).parent / "robot-2"
-        denied = _ctl(str(out), "--keys", str(robot), "--timeout", "3", "kill", "2")
-        assert denied.returncode == 3 and "no answer" in denied.stdout
-        # no identity at all: the run's mutual TLS admits no session
-        bare = tmp_path / "bare.run.json"
+        denied = _refused(str(out), "--keys", str(robot), "kill", "2")
+        assert "the identity is 'robot-2', not 'ctl'" in denied
+        bare = tmp_path / "bare.run.json"  # no identity at all for a secure run
         bare.write_text(json.dumps({**state, "keys": None}))
-        unknown = _ctl(str(bare), "--timeout", "3", "kill", "2")
-        assert unknown.returncode == 3 and "cannot reach the run" in unknown.stdout
-        # a ctl identity of another CA: refused by the run's mutual TLS
-        other = tmp_path / "other"
+        assert "is secure (mutual TLS): ctl needs an identity" in _refused(str(bare), "kill", "2")
+        other = tmp_path / "other"  # a ctl identity of another CA
         subprocess.run([*FORMATIONS, "keys", "init", str(other)], check=True, capture_output=True)
         issue = ["keys", "issue", str(other), "ctl", "--out", str(tmp_path / "ctl"), "--run", state["run"]]
         subprocess.run([*FORMATIONS, *issue, "--robots", "0,1,2,3"], check=True, capture_output=True)
-        foreign = _ctl(str(out), "--keys", str(tmp_path / "ctl"), "--timeout", "3", "kill", "2")
-        assert foreign.returncode == 3 and "cannot reach the run" in foreign.stdout
+        foreign = _refused(str(out), "--keys", str(tmp_path / "ctl"), "kill", "2")
+        assert "its CA is not run" in foreign
+        # the same foreign identity, with nothing to compare its CA to: the run's TLS refuses it
+        refused = _refused(str(bare), "--keys", str(tmp_path / "ctl"), "kill", "2")
+        assert "cannot reach the run at tls/" in refused and "TLS refused these credentials" in refused
         run.step(5)
     assert not state_file.exists()  # the state file goes with the run
     final = read_recording(out)
@@ -64,6 +85,7 @@ def test_ctl_acts_with_the_runs_credentials_and_is_refused_without(tmp_path: Pat
     assert final.architectures[-1].formation == "line"
     texts = [text for _, _, text in _events(out)]
     assert any("live: kill robot 1" in t for t in texts) and not any("kill robot 2" in t for t in texts)
+    assert any("live: link fault robot 2 -> robot 3, 1.05 s to 2 s: drop=1" in t for t in texts), texts
     assert _ctl(str(out), "status").returncode == 2  # the run is over: no state file
 
 
@@ -87,6 +109,8 @@ def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
         assert state.exists(), run.communicate(timeout=60)
         done = _ctl(str(out), "switch", "column")
         assert done.returncode == 0 and done.stdout.startswith("switch to column: at t = "), done.stderr
+        held = _ctl(str(out), "--at", "7", "kill", "0")  # a realtime clock does not hold
+        assert held.returncode == 2 and "--at: for lockstep runs" in held.stderr, held.stderr
         stdout, stderr = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
@@ -94,3 +118,50 @@ def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
             run.wait()
     assert run.returncode in (0, 3), stderr
     assert [r.formation for r in read_recording(out).architectures][-1] == "column"
+
+
+def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str]:
+    """A free-running lockstep run of the command line, with a kill and a switch from ctl at
+    stated times (both asked at once, before the run gets there), then one already past."""
+    argv = [*FORMATIONS, "run", "fig9-diamond-column", "--mode", "lockstep", "--duration", "120", "--quiet"]
+    run = subprocess.Popen([*argv, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    asks: list[subprocess.Popen[str]] = []
+    try:
+        state = out.with_name(out.name + ".run.json")
+        for _ in range(1200):
+            if state.exists() or run.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert state.exists(), run.communicate(timeout=60)
+        for action in (["--at", "60", "kill", "0"], ["--at", "80", "switch", "line", "--robots", "1,3,2,0"]):
+            asks.append(
+                subprocess.Popen(
+                    [*FORMATIONS, "ctl", str(out), *action], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+                )
+            )
+        answers = [ask.communicate(timeout=120) for ask in asks]
+        for ask, (stdout, stderr) in zip(asks, answers, strict=True):
+            assert ask.returncode == 0, (stdout, stderr)
+        late = _ctl(str(out), "--at", "0.5", "kill", "1")
+        stdout, stderr = run.communicate(timeout=300)
+    finally:
+        for process in [*asks, run]:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    assert run.returncode == 0, (stdout, stderr)
+    assert late.returncode == 2 and "t = 0.5 s is past: the run is at t = " in late.stderr, late.stderr
+    return answers[0][0].strip(), answers[1][0].strip(), late.stderr
+
+
+@pytest.mark.multiprocess
+def test_ctl_at_a_stated_time_gives_the_same_truth_in_every_free_running_run(tmp_path: Path) -> None:
+    first = _free_running_with_ctl_at(tmp_path / "a.mcap")
+    second = _free_running_with_ctl_at(tmp_path / "b.mcap")
+    assert first[:2] == second[:2] == ("kill robot 0: at t = 60 s", "switch to line: at t = 80.05 s")
+    a, b = read_recording(tmp_path / "a.mcap"), read_recording(tmp_path / "b.mcap")
+    assert len(a.truths) == 2401 and a.truths == b.truths  # bit for bit
+    assert a.truths[1199].robots[0].alive and not a.truths[1200].robots[0].alive  # dead from tick 1200 on
+    switch = a.architectures[-1]
+    assert switch.formation == "line" and switch.t == pytest.approx(80.05)
+    assert {r.id: r.leader for r in switch.robots} == {1: None, 3: 1, 2: 3, 0: 2}
