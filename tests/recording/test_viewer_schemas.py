@@ -21,6 +21,7 @@ from deploy.runconfig import run_config, scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import SCENARIO_DIR, load_scenario
 from protocol.codec import encode
+from protocol.faults import FaultRule
 from protocol.keys import Keys
 from protocol.messages import (
     MESSAGE_TYPES,
@@ -29,6 +30,7 @@ from protocol.messages import (
     Control,
     Diag,
     Event,
+    LinkCommand,
     Relation,
     RobotTruth,
     RunConfig,
@@ -227,6 +229,10 @@ def test_every_message_type_a_recording_can_hold_passes_the_viewer(tmp_path: Pat
                 target=(3.0, 1.0),
             ),
         ),
+        (
+            keys.team_link(),
+            LinkCommand(seq=1, tick=3, t_s=0.15, faults=[FaultRule(sender="0", receiver="1", from_s=0.15, drop=1.0)]),
+        ),
         (keys.control(), Control(action="end", tick=2)),
         (keys.event(), Event(t_s=0.1, text="agent 2 is gone", level="warning")),
         (
@@ -253,6 +259,7 @@ def test_every_message_type_a_recording_can_hold_passes_the_viewer(tmp_path: Pat
         "/robot/1/state",
         "/robot/0/diag",
         "/team/command",
+        "/team/link",
         "/run/control",
         "/run/event",
         "/world/truth",
