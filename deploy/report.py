@@ -33,6 +33,7 @@ def report(path: str | Path) -> dict[str, Any]:
         config.ticks or None,
         recording.complete,
         recording.alive(),
+        recording.world_last_tick,
     )
     alive_at_end = line.alive[-1] if line.alive is not None and len(line.alive) else np.ones(n, bool)
     applied = [

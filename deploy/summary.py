@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from recording.metrics import PhaseSpec, count_collisions, measure_phases, min_separation
 
 GAP_UNRECORDED = "no truth recorded for these ticks (the world did not publish them or the recorder missed them)"
+GAP_LOST = "the world ran these ticks, but the recording has no truth for them (lost on the way to the recorder)"
 GAP_ENDED_EARLY = "the run ended before its duration"
 GAP_CUT_OFF = "the recording is cut off: its writer stopped before finishing the file"
 
@@ -36,13 +37,16 @@ def timeline(
     expected_ticks: int | None,
     finished: bool = True,
     alive: NDArray[np.bool_] | None = None,
+    world_last: int | None = None,
 ) -> Timeline:
     """Rows by tick (a repeated tick keeps its first record) and the gaps: from, to, why.
 
-    A run is expected to have ticks 0..expected_ticks; a missing stretch inside is a gap of
+    A run is expected to have ticks 0..expected_ticks. ``world_last`` is the last tick the
+    world says it ran (its end, or its latest clock tick): every tick up to it has a row, and
+    one without a truth is a gap of lost truths. Any other missing stretch inside is a gap of
     unrecorded ticks, a missing end a run that ended early (or a cut-off file).
     """
-    last = max(ticks, default=-1)
+    last = max(max(ticks, default=-1), -1 if world_last is None else world_last)
     T = last + 1
     out = np.full((T, robots, 3), np.nan)
     out_contacts: list[list[tuple[int, str, int]]] = [[] for _ in range(T)]
@@ -74,7 +78,7 @@ def timeline(
     if len(missing):
         runs = np.split(missing, np.flatnonzero(np.diff(missing) > 1) + 1)
         for run in runs:
-            gap(int(run[0]), int(run[-1]) + 1, GAP_UNRECORDED)
+            gap(int(run[0]), int(run[-1]) + 1, GAP_UNRECORDED if world_last is None else GAP_LOST)
     expected = expected_ticks if expected_ticks is not None else last
     if last < expected:
         gap(last + 1, expected + 1, GAP_ENDED_EARLY if finished else GAP_CUT_OFF)
@@ -147,6 +151,15 @@ def _m(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def gap_text(gap: dict[str, Any]) -> str:
+    """One gap as the text summary names it, e.g. ``truth missing ticks 943-1531 (589 ticks, ...)``."""
+    if not gap["ticks"]:
+        return f"after tick {gap['to_tick']} ({gap['to_s']:.2f} s): {gap['why']}"
+    what = "truth missing" if gap["why"] in (GAP_UNRECORDED, GAP_LOST) else "missing"
+    span = f"{gap['from_s']:.2f}-{gap['to_s']:.2f} s"
+    return f"{what} ticks {gap['from_tick']}-{gap['to_tick']} ({gap['ticks']} ticks, {span}): {gap['why']}"
+
+
 def render_text(summary: dict[str, Any]) -> str:
     """A human summary of one run."""
     lines = [
@@ -162,10 +175,14 @@ def render_text(summary: dict[str, Any]) -> str:
         settled = "never" if p["settling_s"] is None else f"{p['settling_s']:.1f} s"
         deadline = "-" if p["deadline_s"] is None else f"{p['deadline_s']:.0f} s"
         mark = "ok" if p["converged"] and p["on_time"] else "LATE" if p["converged"] else "FAIL"
-        if not p.get("command_applied", True):
+        if not p.get("end_recorded", True):
+            mark = "UNKNOWN (its last tick has no truth)"
+        elif not p.get("command_applied", True):
             mark += " (command not applied)"
         elif p["settling_s"] is not None and not p.get("final_within_tolerance", True):
             mark += " (left tolerance)"
+        if p.get("missing_ticks"):
+            mark += f" ({p['missing_ticks']} tick{'s' if p['missing_ticks'] > 1 else ''} without truth)"
         if not p.get("counts", True):
             mark += " (passing)"
         lines.append(
@@ -178,10 +195,7 @@ def render_text(summary: dict[str, Any]) -> str:
     if "out" in summary:
         lines.append(f"  recording: {summary['out']}")
     for gap in summary.get("gaps", []):
-        lines.append(
-            f"  INCOMPLETE: ticks {gap['from_tick']}-{gap['to_tick']} "
-            f"({gap['from_s']:.2f}-{gap['to_s']:.2f} s): {gap['why']}"
-        )
+        lines.append(f"  INCOMPLETE: {gap_text(gap)}")
     if any(not p.get("counts", True) for p in summary["phases"]):
         lines.append(
             "  (passing: not judged: a phase the scenario marks `judged = false`, or a part of "

@@ -6,8 +6,9 @@
 - A phase has settled at t_c when every follower stays within
   tolerance * D_i of its place for ``hold_s`` (D_i = d_i + R_i + R_leader); it has
   converged when it settled, every follower is within tolerance at the phase's last
-  recorded tick, and the team applied the phase's command.
-- A tick with no recorded truth (NaN poses) is never within tolerance: a gap breaks a hold.
+  tick, and the team applied the phase's command.
+- A tick with no recorded truth (NaN poses) is never within tolerance: a gap breaks a hold,
+  and a phase whose last tick has no truth has not converged (its end is unknown).
 - Shape error: a configuration against another after the best rigid alignment.
 """
 
@@ -60,7 +61,12 @@ class PhaseResult:
     lost: tuple[int, ...] = ()
     counts: bool = True
     final_within_tolerance: bool = True
-    """Every follower within tolerance * D_i of its place at the phase's last recorded tick."""
+    """Every follower within tolerance * D_i of its place at the phase's last tick (False when
+    that tick has no recorded truth)."""
+    missing_ticks: int = 0
+    """Ticks of the phase with no recorded truth (the summary's gaps say which)."""
+    end_recorded: bool = True
+    """Whether the phase's last tick has a recorded truth (False: how it ended is unknown)."""
     command_applied: bool = True
     """Every robot alive at the end applied the phase's team command (False: refused or never
     received, so the phase was never commanded: not converged, whatever the errors say)."""
@@ -147,10 +153,10 @@ def measure_phase(
     errors, scale = follower_errors(poses[window], phibar[window], spec.relations, radii)
     followers = ~np.isnan(scale)
     recorded = ~np.isnan(poses[window, :, 0]).any(axis=1)
+    unrecorded: NDArray[np.bool_] = np.isnan(poses[window, :, 0]).all(axis=1)  # no truth at all
     team_error = _team_error(errors) if followers.any() else np.where(recorded, 0.0, np.nan)
     within = recorded & np.all(errors[:, followers] <= spec.tolerance * scale[followers], axis=1)
-    last = np.flatnonzero(recorded)
-    final_within = bool(len(last)) and bool(within[last[-1]])
+    final_within = bool(len(within)) and bool(within[-1])
     hold = int(round(spec.hold_s / dt))
     settle: int | None = None
     # the first k from which `within` holds for hold + 1 consecutive ticks
@@ -178,6 +184,8 @@ def measure_phase(
         steady_error_m=float(steady[~np.isnan(steady)].mean()) if (~np.isnan(steady)).any() else math.nan,
         final_within_tolerance=final_within,
         command_applied=applied,
+        missing_ticks=int(unrecorded.sum()),
+        end_recorded=bool(len(unrecorded)) and not unrecorded[-1],
     )
 
 

@@ -39,6 +39,13 @@ class LinkCounters(msgspec.Struct):
     """The seq of the last team command the agent applied (None: not recorded)."""
 
 
+class ClockRecord(msgspec.Struct):
+    """The tick of a ``/world/tick`` or a ``/run/control`` message (the rest is not needed here)."""
+
+    tick: int
+    action: str = ""
+
+
 class RecordingError(ValueError):
     """A file that is not a readable recording of a run."""
 
@@ -66,6 +73,9 @@ class Recording:
     last_diag: dict[int, LinkCounters] = field(default_factory=dict)
     """Each robot's last diagnostic counters (what its links saw)."""
     events: list[str] = field(default_factory=list)
+    world_last_tick: int | None = None
+    """The last tick the world says it finished: its ``run/control`` end, else the tick before
+    its latest ``/world/tick`` (None: neither is recorded)."""
 
     @property
     def config(self) -> RunConfig:
@@ -163,6 +173,8 @@ def read_recording(path: str | Path) -> Recording:
     walls: list[bytes] = []  # the first and the last truth's data
     architecture_decoder = msgspec.json.Decoder(ArchitectureRecord)
     counters_decoder = msgspec.json.Decoder(LinkCounters)
+    clock_decoder = msgspec.json.Decoder(ClockRecord)
+    clock_last, end = -1, None
     for item in iter_messages(path):
         if isinstance(item, Metadata):
             result.metadata[item.name] = dict(item.metadata)
@@ -176,11 +188,20 @@ def read_recording(path: str | Path) -> Recording:
             elif item.topic.endswith("/diag"):
                 counters = counters_decoder.decode(item.data)
                 result.last_diag[counters.robot] = counters
+            elif item.topic == "/world/tick":
+                clock_last = max(clock_last, clock_decoder.decode(item.data).tick)
+            elif item.topic == "/run/control":
+                control = clock_decoder.decode(item.data)
+                if control.action == "end":
+                    end = control.tick
         except msgspec.DecodeError as error:
             raise RecordingError(
                 f"{path}: its {item.topic} messages are not this project's ({error}): "
                 "give a recording made by `formations run`"
             ) from None
+    # a tick's truth goes out with the next tick's clock (world/node.py): the tick before the
+    # latest clock tick is the last one the world is known to have finished
+    result.world_last_tick = end if end is not None else clock_last - 1 if clock_last >= 1 else None
     with open(path, "rb") as stream:
         stream.seek(-8, 2)
         result.complete = stream.read(8) == b"\x89MCAP0\r\n"

@@ -24,7 +24,7 @@ from deploy.report import report
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario, parse_scenario
-from deploy.summary import GAP_CUT_OFF, GAP_ENDED_EARLY, GAP_UNRECORDED, summarize, timeline
+from deploy.summary import GAP_CUT_OFF, GAP_ENDED_EARLY, GAP_LOST, GAP_UNRECORDED, summarize, timeline
 from protocol.messages import Relation, TeamCommand
 from recording.metrics import PhaseSpec
 
@@ -40,9 +40,12 @@ def fig9(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def rewrite(src: Path, dst: Path, truth: Callable[[dict[str, object]], dict[str, object] | None]) -> Path:
+def rewrite(
+    src: Path, dst: Path, truth: Callable[[dict[str, object]], dict[str, object] | None], until_tick: int | None = None
+) -> Path:
     """A finished copy of a recording with each /world/truth record passed through ``truth``
-    (None: left out); everything else as it was."""
+    (None: left out) and, with ``until_tick``, every message logged after that tick's truth left
+    out (a recorder that stopped there); everything else as it was."""
     with open(src, "rb") as stream, open(dst, "wb") as sink:
         reader = make_reader(stream)
         summary = reader.get_summary()
@@ -56,10 +59,15 @@ def rewrite(src: Path, dst: Path, truth: Callable[[dict[str, object]], dict[str,
         }
         for meta in reader.iter_metadata():
             writer.add_metadata(meta.name, dict(meta.metadata))
+        stop_ns: int | None = None
         for _, channel, message in reader.iter_messages(log_time_order=False):
             data = message.data
+            if stop_ns is not None and message.log_time > stop_ns:
+                continue
             if channel.topic == "/world/truth":
                 record = truth(json.loads(data))
+                if until_tick is not None and json.loads(data)["tick"] == until_tick:
+                    stop_ns = message.log_time
                 if record is None:
                     continue
                 data = json.dumps(record).encode()
@@ -75,22 +83,23 @@ def test_the_whole_run_is_complete_and_exits_0(fig9: Path, capsys: pytest.Captur
 
 
 def test_missing_ticks_make_the_run_incomplete(fig9: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A world stopped for a while (SIGSTOP) left ticks unrecorded: listed, and exit 3."""
+    """Truths missing for a while (the world's clock in the file has those ticks, so they were
+    lost on the way): listed, and exit 3."""
     gap = rewrite(fig9, tmp_path / "gap.mcap", lambda r: None if 100 <= int(r["tick"]) <= 121 else r)  # type: ignore[call-overload]
     summary = report(gap)
     assert summary["complete"] is False and summary["converged"] is False
     assert summary["gaps"] == [
-        {"from_tick": 100, "to_tick": 121, "from_s": 5.0, "to_s": 6.05, "ticks": 22, "why": GAP_UNRECORDED}
+        {"from_tick": 100, "to_tick": 121, "from_s": 5.0, "to_s": 6.05, "ticks": 22, "why": GAP_LOST}
     ]
     assert summary["ticks"] == 1100  # the run's length is still its last tick
     assert main(["report", str(gap)]) == 3
     out = capsys.readouterr().out
-    assert "INCOMPLETE: ticks 100-121" in out and "converged: NO" in out
+    assert "INCOMPLETE: truth missing ticks 100-121 (22 ticks" in out and "converged: NO" in out
 
 
 def test_a_run_cut_short_is_incomplete(fig9: Path, tmp_path: Path) -> None:
     """A forged run/control end stopped the recorder at tick 644 of 1100: finished file, short run."""
-    cut = rewrite(fig9, tmp_path / "cut.mcap", lambda r: r if int(r["tick"]) < 644 else None)  # type: ignore[call-overload]
+    cut = rewrite(fig9, tmp_path / "cut.mcap", lambda r: r if int(r["tick"]) < 644 else None, until_tick=643)  # type: ignore[call-overload]
     summary = report(cut)
     assert summary["complete"] is False and summary["converged"] is False
     assert summary["recording_finished"] is True
@@ -115,7 +124,7 @@ def test_dead_agents_in_a_cut_recording_are_measured(
                 robot["alive"] = False
         return record
 
-    dead = rewrite(fig9, tmp_path / "dead.mcap", kill)
+    dead = rewrite(fig9, tmp_path / "dead.mcap", kill, until_tick=899)
     summary = report(dead)
     assert summary["complete"] is False
     assert any("2 lost" in p["formation"] for p in summary["phases"])
