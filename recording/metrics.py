@@ -153,7 +153,7 @@ def measure_phase(
     errors, scale = follower_errors(poses[window], phibar[window], spec.relations, radii)
     followers = ~np.isnan(scale)
     recorded = ~np.isnan(poses[window, :, 0]).any(axis=1)
-    unrecorded: NDArray[np.bool_] = np.isnan(poses[window, :, 0]).all(axis=1)  # no truth at all
+    unrecorded = np.all(np.isnan(poses[window, :, 0]), axis=1)  # ticks with no truth at all
     team_error = _team_error(errors) if followers.any() else np.where(recorded, 0.0, np.nan)
     within = recorded & np.all(errors[:, followers] <= spec.tolerance * scale[followers], axis=1)
     final_within = bool(len(within)) and bool(within[-1])
@@ -185,7 +185,7 @@ def measure_phase(
         final_within_tolerance=final_within,
         command_applied=applied,
         missing_ticks=int(unrecorded.sum()),
-        end_recorded=bool(len(unrecorded)) and not unrecorded[-1],
+        end_recorded=bool(unrecorded.size) and not bool(unrecorded[-1]),
     )
 
 
