@@ -11,7 +11,9 @@ For the 6-robot Fig. 12 hexagon and a 16-robot column (tests/cases/column-16.tom
 - ``foxglove``: the recorder on the loop's thread, writing with foxglove-sdk's compiled writer
   (recording/writer.py);
 - ``process``: what ``formations run`` does, the recorder in its own process fed through a
-  pipe (recording/sidecar.py), writing with foxglove-sdk's compiled writer.
+  pipe (recording/sidecar.py), writing with foxglove-sdk's compiled writer, its CPU priority
+  ``sidecar.CHILD_NICE`` below the run's;
+- ``nice0``: the same with the child at the run's priority.
 
 It prints the median and the range of:
 
@@ -29,6 +31,7 @@ process competes for the second core, and the wall-clock figures move with the l
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import re
 import resource
@@ -56,7 +59,7 @@ from recording.writer import McapFile
 ROOT = Path(__file__).resolve().parent.parent
 COLUMN_16 = ROOT / "tests" / "cases" / "column-16.toml"
 FAMILIES = ("diag", "scene", "sense", "state", "truth", "cmd", "tf", "other")
-MODES = ("off", "mcap-py", "foxglove", "process")
+MODES = ("off", "mcap-py", "foxglove", "process", "nice0")
 
 
 class PurePythonChannel:
@@ -100,7 +103,13 @@ class PurePythonMcap:
 @contextmanager
 def recording_mode(mode: str) -> Iterator[None]:
     """``run_scenario`` records the ``mode`` way for the duration of the block."""
-    recorder: Any = Recorder if mode in ("mcap-py", "foxglove") else RecorderProcess
+    recorder: Any = (
+        Recorder
+        if mode in ("mcap-py", "foxglove")
+        else functools.partial(RecorderProcess, nice=0)
+        if mode == "nice0"
+        else RecorderProcess
+    )
     writer: Any = PurePythonMcap if mode == "mcap-py" else McapFile
     with mock.patch("deploy.runner.RecorderProcess", recorder), mock.patch("recording.recorder.McapFile", writer):
         yield
@@ -195,7 +204,7 @@ def print_tables(results: list[Measured], repeats: int, loads: list[float]) -> N
     for m in results:
         off = statistics.median(m.runs["off"].loop)
         for mode, runs in m.runs.items():
-            child = spread(runs.child_us) if mode == "process" else "-"
+            child = spread(runs.child_us) if mode in ("process", "nice0") else "-"
             print(
                 f"{m.name:16} {m.robots:6d} {mode:>9} {spread(runs.loop):>22}"
                 f" {statistics.median(runs.loop) / off:7.0%} {spread(runs.cpu_us):>20} {child:>21}"

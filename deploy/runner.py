@@ -28,6 +28,7 @@ from deploy.summary import summarize, timeline
 from protocol.bus import InProcessBus
 from protocol.keys import Keys
 from recording.paths import claim
+from recording.recorder_options import RecorderOptions
 from recording.sidecar import RecorderProcess
 from recording.truth_log import TruthLog
 
@@ -122,7 +123,8 @@ def run_scenario(
     recorder: RecorderProcess | None = None
     if record:
         out = claim(out or default_out(scenario), suffix_if_taken=out is None)
-        recorder = RecorderProcess(out, keys, config, start_ns=time.time_ns(), live_port=live_port, claimed=True)
+        options = RecorderOptions(start_ns=time.time_ns(), live_port=live_port, claimed=True)
+        recorder = RecorderProcess(out, keys, config, options)
 
     def attach(bus: InProcessBus, keys: Keys) -> None:
         if recorder is not None:

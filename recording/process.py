@@ -23,6 +23,7 @@ from protocol.transport import add_transport_arguments, config_from_args, mesh_p
 from protocol.zenoh_bus import ZenohBus
 from recording.reader import RecordingError
 from recording.recorder import Recorder
+from recording.recorder_options import RecorderOptions
 
 log = logging.getLogger("recorder")
 
@@ -84,9 +85,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     recorder: Recorder | None = None
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
-        recorder = Recorder(
-            args.out, keys, config, start_ns=args.start_ns or time.time_ns(), live_port=args.live, claimed=args.claimed
-        )
+        options = RecorderOptions(start_ns=args.start_ns or time.time_ns(), live_port=args.live, claimed=args.claimed)
+        recorder = Recorder(args.out, keys, config, options)
 
         end: list[int] = []  # the world's last tick, once its end is heard
         drained = threading.Event()

@@ -40,6 +40,7 @@ from protocol.malformed import MalformedLog
 from protocol.messages import Cmd, Event, Message, RunConfig, Sense, TeamCommand, Truth, WorldMap
 from recording import scene, schemas
 from recording.reader import RecordingError
+from recording.recorder_options import RecorderOptions
 from recording.records import (
     ArchitectureRecord,
     RecordedTruth,
@@ -98,21 +99,12 @@ class Recorder:
     their own channels (``/robot/<id>/sense``, ``/robot/<id>/cmd``), as if received.
     """
 
-    def __init__(
-        self,
-        path: str | Path,
-        keys: Keys,
-        config: RunConfig,
-        *,
-        faults: dict[str, str] | None = None,
-        start_ns: int | None = None,
-        live_port: int | None = None,
-        claimed: bool = False,
-    ) -> None:
+    def __init__(self, path: str | Path, keys: Keys, config: RunConfig, options: RecorderOptions | None = None) -> None:
+        options = options or RecorderOptions()
         self.path = Path(path)
         self.keys, self.config = keys, config
-        self.start_ns = time.time_ns() if start_ns is None else start_ns
-        self._stream: IO[bytes] = open_exclusive(self.path, claimed)
+        self.start_ns = time.time_ns() if options.start_ns is None else options.start_ns
+        self._stream: IO[bytes] = open_exclusive(self.path, options.claimed)
         self.writer = McapFile(self._stream)
         self._channels: dict[str, foxglove.Channel] = {}
         self.messages = 0
@@ -131,8 +123,8 @@ class Recorder:
         self._trails = {r.id: scene.Trail(r.id, int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
         self._zeta = list(config.sensors.zeta)
-        self.live = LiveView(live_port) if live_port is not None else None
-        faults = faults or {f"link {k}": rule.describe() for k, rule in enumerate(config.faults)}
+        self.live = LiveView(options.live_port) if options.live_port is not None else None
+        faults = options.faults or {f"link {k}": rule.describe() for k, rule in enumerate(config.faults)}
         self._write_metadata(config.scenario_text, config.metadata, faults)
         self._marks = sorted(
             [(round(r.from_s / config.dt), f"fault on: {r.describe()}") for r in config.faults]

@@ -40,6 +40,7 @@ import msgspec
 from protocol.keys import Keys
 from protocol.messages import RunConfig
 from recording.reader import RecordingError
+from recording.recorder_options import RecorderOptions
 
 FRAME = struct.Struct("<II")
 BUFFER_BYTES = 512 * 1024
@@ -48,6 +49,9 @@ PIPE_BYTES = 1024 * 1024
 """The pipe's capacity, if the system allows it (Linux's default limit for a user)."""
 READY = b"ready\n"
 EXIT_TIMEOUT_S = 120.0
+CHILD_NICE = 10
+"""The child's CPU priority below the run's (os.nice): on a busy machine the run's loop goes
+first and the child catches up in its gaps, the pipe bounding how far it may fall behind."""
 
 
 class Header(msgspec.Struct, frozen=True, kw_only=True):
@@ -56,35 +60,25 @@ class Header(msgspec.Struct, frozen=True, kw_only=True):
     path: str
     run: str
     config: RunConfig
-    faults: dict[str, str] | None = None
-    start_ns: int | None = None
-    live_port: int | None = None
-    claimed: bool = False
+    options: RecorderOptions
+    nice: int = 0
 
 
 class RecorderProcess:
-    """A Recorder in a child process, with the same ``on_message`` and ``close``."""
+    """A Recorder in a child process, with the same arguments, ``on_message`` and ``close``;
+    ``nice``: how much lower the child's CPU priority is than the run's (os.nice)."""
 
     def __init__(
         self,
         path: str | Path,
         keys: Keys,
         config: RunConfig,
-        *,
-        faults: dict[str, str] | None = None,
-        start_ns: int | None = None,
-        live_port: int | None = None,
-        claimed: bool = False,
+        options: RecorderOptions | None = None,
+        nice: int = CHILD_NICE,
     ) -> None:
         self.path = Path(path)
         header = Header(
-            path=str(self.path),
-            run=keys.run,
-            config=config,
-            faults=faults,
-            start_ns=start_ns,
-            live_port=live_port,
-            claimed=claimed,
+            path=str(self.path), run=keys.run, config=config, options=options or RecorderOptions(), nice=nice
         )
         self.process = subprocess.Popen(
             [sys.executable, "-m", "recording.sidecar"],
@@ -175,15 +169,9 @@ def serve(source: IO[bytes], answer: IO[bytes]) -> int:
 
     try:
         header = msgspec.json.decode(source.readline(), type=Header)
-        recorder = Recorder(
-            header.path,
-            Keys(header.run),
-            header.config,
-            faults=header.faults,
-            start_ns=header.start_ns,
-            live_port=header.live_port,
-            claimed=header.claimed,
-        )
+        recorder = Recorder(header.path, Keys(header.run), header.config, header.options)
+        if header.nice:
+            os.nice(header.nice)
     except (RecordingError, msgspec.DecodeError, OSError) as error:
         answer.write(f"{error}\n".encode())
         answer.flush()

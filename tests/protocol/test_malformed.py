@@ -15,6 +15,7 @@ from protocol.keys import Keys
 from protocol.malformed import MalformedLog
 from recording.reader import RecordedMessage, iter_messages
 from recording.recorder import Recorder
+from recording.recorder_options import RecorderOptions
 
 CASES = Path(__file__).parent.parent / "cases"
 JUNK = b"\xc1 not msgpack"
@@ -75,7 +76,7 @@ def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_pat
     params = scenario_params(scenario)
     keys = Keys("flood")
     config = run_config(scenario, keys.run, params)
-    recorder = Recorder(tmp_path / "flood.mcap", keys, config, start_ns=1_000_000_000)
+    recorder = Recorder(tmp_path / "flood.mcap", keys, config, RecorderOptions(start_ns=1_000_000_000))
     buses: list[InProcessBus] = []
     per_tick = 20
     flooded = [keys.sense(1), keys.state(0), keys.cmd(1), keys.team_command(), keys.diag(0)]

@@ -34,6 +34,7 @@ from protocol.keys import Keys
 from protocol.messages import Cmd
 from recording.reader import RecordedMessage, iter_messages, read_recording
 from recording.recorder import Recorder
+from recording.recorder_options import RecorderOptions
 
 SCENARIO = "fig9-diamond-column"
 DURATION_S = 40.0
@@ -429,7 +430,7 @@ def test_a_malformed_payload_is_a_warning_event_not_a_record(tmp_path: Path) -> 
     keys = Keys("malformed")
     config = run_config(scenario, keys.run, scenario_params(scenario))
     path = tmp_path / "malformed.mcap"
-    recorder = Recorder(path, keys, config, start_ns=1_000_000_000)
+    recorder = Recorder(path, keys, config, RecorderOptions(start_ns=1_000_000_000))
     recorder.on_message(keys.sense(1), b"\xc1 not msgpack")
     recorder.on_message(keys.cmd(2), encode(Cmd(tick=3, robot=2, v=0.1, omega=0.0)))
     recorder.close()

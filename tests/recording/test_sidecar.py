@@ -7,6 +7,7 @@ import dataclasses
 import json
 import os
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,8 @@ from protocol.keys import Keys
 from protocol.messages import RunConfig
 from recording.reader import RecordedMessage, RecordingError, iter_messages
 from recording.recorder import Recorder
-from recording.sidecar import RecorderProcess
+from recording.recorder_options import RecorderOptions
+from recording.sidecar import CHILD_NICE, RecorderProcess
 
 START_NS = 1_700_000_000_000_000_000
 
@@ -60,7 +62,9 @@ def test_the_recorder_process_writes_what_the_in_thread_recorder_writes(tmp_path
     files = {}
     for name in ("thread", "process"):
         path = tmp_path / f"{name}.mcap"
-        recorder = (Recorder if name == "thread" else RecorderProcess)(path, keys, config, start_ns=START_NS)
+        recorder = (Recorder if name == "thread" else RecorderProcess)(
+            path, keys, config, RecorderOptions(start_ns=START_NS)
+        )
         for key, payload in received:
             recorder.on_message(key, payload)
         recorder.close()
@@ -76,7 +80,7 @@ def test_a_claimed_file_that_is_not_empty_is_a_recording_error(tmp_path: Path) -
     path = tmp_path / "taken.mcap"
     path.write_bytes(b"something")
     with pytest.raises(RecordingError, match=f"{path} is not empty"):
-        RecorderProcess(path, keys, config, claimed=True)
+        RecorderProcess(path, keys, config, RecorderOptions(claimed=True))
     assert path.read_bytes() == b"something"
 
 
@@ -90,3 +94,18 @@ def test_a_recorder_process_that_dies_is_a_recording_error(tmp_path: Path) -> No
         for key, payload in received * 50:  # more than the pipe holds
             recorder.on_message(key, payload)
     recorder.close()  # the error was reported once: closing is quiet
+
+
+def test_the_recorder_process_runs_below_the_runs_priority(tmp_path: Path) -> None:
+    """The child is CHILD_NICE below the run (the run's loop goes first on a busy machine), or
+    at the run's own priority with nice=0."""
+    keys, config, _ = _traffic(0.1)
+    for nice in (CHILD_NICE, 0):
+        recorder = RecorderProcess(tmp_path / f"nice-{nice}.mcap", keys, config, nice=nice)
+        try:
+            deadline = time.monotonic() + 30
+            while os.getpriority(os.PRIO_PROCESS, recorder.process.pid) != os.nice(0) + nice:
+                assert time.monotonic() < deadline, "the child never lowered its priority"
+                time.sleep(0.01)
+        finally:
+            recorder.close()

@@ -18,6 +18,7 @@ from protocol.codec import decode_any, encode
 from protocol.keys import Keys
 from protocol.messages import Control, Truth, WorldTick
 from recording.recorder import Recorder
+from recording.recorder_options import RecorderOptions
 from tests.recording.test_sidecar import _traffic
 
 SECONDS = 20.0
@@ -38,7 +39,7 @@ def _record(
     """The run's messages through an in-thread Recorder, those ``keep`` refuses left out; then
     the world's end at ``end_tick`` (None: no end, as an in-process run has none)."""
     keys, config, received = traffic
-    recorder = Recorder(path, keys, config, start_ns=1_700_000_000_000_000_000)  # type: ignore[arg-type]
+    recorder = Recorder(path, keys, config, RecorderOptions(start_ns=1_700_000_000_000_000_000))  # type: ignore[arg-type]
     for key, payload in received:
         message = decode_any(payload) if key.endswith(("world/truth", "world/tick")) else None
         if keep(key, message):

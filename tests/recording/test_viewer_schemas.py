@@ -41,6 +41,7 @@ from protocol.messages import (
 )
 from recording import schemas
 from recording.recorder import Recorder
+from recording.recorder_options import RecorderOptions
 from recording.records import ArchitectureRecord, MapRecord, RecordedTruth, map_record, world_map
 
 PAPER_SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("fig*.toml"))
@@ -183,7 +184,7 @@ def test_every_message_type_a_recording_can_hold_passes_the_viewer(tmp_path: Pat
     keys = Keys("alltypes")
     config = run_config(scenario, keys.run, scenario_params(scenario))
     path = tmp_path / "alltypes.mcap"
-    recorder = Recorder(path, keys, config, start_ns=1_000_000_000)
+    recorder = Recorder(path, keys, config, RecorderOptions(start_ns=1_000_000_000))
     sense = Sense(tick=0, t_s=0.0, robot=1, x=0.0, y=0.0, phi=0.0, ir_m=[0.5] * 11, target=None)
     messages = [
         (keys.tick(), WorldTick(tick=0, t_s=0.0)),
