@@ -28,6 +28,27 @@ def _run(*argv: str) -> None:
         raise NetnsError(f"`{' '.join(argv)}` failed: {result.stderr.strip() or result.returncode}")
 
 
+def _in_netns(ns: str, *argv: str) -> None:
+    """Run ``argv`` inside the namespace ``ns``."""
+    _run("ip", "netns", "exec", ns, *argv)
+
+
+CHAINS = {"input": "in", "output": "out"}
+"""The chain of each nftables hook a drop table filters."""
+
+
+def _drop_table(ns: str, table: str, priority: int, matches: dict[str, list[str]]) -> None:
+    """The nftables table ``table`` in ``ns``: on each hook of ``matches``, a chain (at this
+    priority) that drops the packets its match selects."""
+    _in_netns(ns, "nft", "add", "table", "inet", table)
+    for hook, match in matches.items():
+        chain = CHAINS[hook]
+        _in_netns(
+            ns, "nft", "add", "chain", "inet", table, chain, f"{{ type filter hook {hook} priority {priority} ; }}"
+        )
+        _in_netns(ns, "nft", "add", "rule", "inet", table, chain, *match, "drop")
+
+
 @dataclass
 class NetworkNamespaces:
     """Namespaces for named processes on 10.77.<subnet>.0/24, the bridge at .1."""
@@ -81,45 +102,16 @@ class NetworkNamespaces:
             _run("ip", "link", "set", ns_if, "netns", ns)
             _run("ip", "link", "set", host_if, "master", self.bridge)
             _run("ip", "link", "set", host_if, "up")
-            _run("ip", "netns", "exec", ns, "ip", "addr", "add", f"{address}/24", "dev", ns_if)
-            _run("ip", "netns", "exec", ns, "ip", "link", "set", ns_if, "up")
-            _run("ip", "netns", "exec", ns, "ip", "link", "set", "lo", "up")
+            _in_netns(ns, "ip", "addr", "add", f"{address}/24", "dev", ns_if)
+            _in_netns(ns, "ip", "link", "set", ns_if, "up")
+            _in_netns(ns, "ip", "link", "set", "lo", "up")
             if self.loss > 0:
                 percent = round(self.loss * 100)
-                _run("ip", "netns", "exec", ns, "nft", "add", "table", "inet", "formations")
-                _run(
-                    "ip",
-                    "netns",
-                    "exec",
+                _drop_table(
                     ns,
-                    "nft",
-                    "add",
-                    "chain",
-                    "inet",
                     "formations",
-                    "out",
-                    "{ type filter hook output priority 0 ; }",
-                )
-                _run(
-                    "ip",
-                    "netns",
-                    "exec",
-                    ns,
-                    "nft",
-                    "add",
-                    "rule",
-                    "inet",
-                    "formations",
-                    "out",
-                    "oifname",
-                    ns_if,
-                    "numgen",
-                    "random",
-                    "mod",
-                    "100",
-                    "<",
-                    str(percent),
-                    "drop",
+                    0,
+                    {"output": ["oifname", ns_if, "numgen", "random", "mod", "100", "<", str(percent)]},
                 )
         except NetnsError:
             self.close()
@@ -130,42 +122,12 @@ class NetworkNamespaces:
     def cut(self, name: str) -> None:
         """Drop every packet into and out of ``name``'s namespace (a cut link) until ``restore``."""
         ns, _ = self.hosts[name]
-        _run("ip", "netns", "exec", ns, "nft", "add", "table", "inet", "formations_cut")
-        for chain, hook in (("in", "input"), ("out", "output")):
-            _run(
-                "ip",
-                "netns",
-                "exec",
-                ns,
-                "nft",
-                "add",
-                "chain",
-                "inet",
-                "formations_cut",
-                chain,
-                f"{{ type filter hook {hook} priority -10 ; }}",
-            )
-            _run(
-                "ip",
-                "netns",
-                "exec",
-                ns,
-                "nft",
-                "add",
-                "rule",
-                "inet",
-                "formations_cut",
-                chain,
-                "iifname" if chain == "in" else "oifname",
-                "!=",
-                "lo",
-                "drop",
-            )
+        _drop_table(ns, "formations_cut", -10, {"input": ["iifname", "!=", "lo"], "output": ["oifname", "!=", "lo"]})
 
     def restore(self, name: str) -> None:
         """Undo ``cut``."""
         ns, _ = self.hosts[name]
-        _run("ip", "netns", "exec", ns, "nft", "delete", "table", "inet", "formations_cut")
+        _in_netns(ns, "nft", "delete", "table", "inet", "formations_cut")
 
     def prefix(self, name: str) -> list[str]:
         """The command prefix that runs a program in ``name``'s namespace."""
