@@ -68,6 +68,7 @@ def run(
     deployment: Deployment | None = None,
     testbed: NetworkNamespaces | None = None,
     announce: Callable[[str], None] | None = None,
+    quiet: bool = False,
 ) -> Result:
     """Run a scenario to its end and measure it: ``mode`` inprocess (one process,
     deterministic), lockstep or realtime (one OS process per robot, over Zenoh). ``out``: the
@@ -109,6 +110,7 @@ def run(
         progress=progress,
         topology=topology,
         announce=announce,
+        quiet=quiet,
         netns_loss=netns_loss,
         secure=secure,
         authority=authority,

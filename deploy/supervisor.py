@@ -86,6 +86,7 @@ class Supervisor:
         authority: Authority | None = None,
         deployment: Deployment | None = None,
         driven: bool = False,
+        quiet: bool = False,
     ) -> None:
         self.driven = driven
         self.topology = resolve_topology(
@@ -145,7 +146,10 @@ class Supervisor:
                 zenoh_config("router", listen=self.endpoints, identity=own, gossip=own is None)
             )  # a secure run never gossips
         self.extra = extra_args or {}
-        self.announce = announce or (lambda text: print(text, file=sys.stderr))
+        self.warn = announce or (lambda text: print(text, file=sys.stderr))
+        """Where a warning goes (announce's, else stderr), with ``quiet`` too."""
+        self.announce = (lambda text: None) if quiet else self.warn
+        """Where an info line goes (the processes started, the robots appeared)."""
         self.changed = threading.Condition(self.bus.lock)
         """Notified on every liveliness change, hold and live action (the bus's lock)."""
         self.children = Children(Path(self._logs.name), self.announce)
@@ -256,7 +260,7 @@ class Supervisor:
 
     def event(self, text: str, level: str = "info") -> None:
         """A line on the recording's /events, at the current sim time."""
-        self.announce(f"  {text}")
+        (self.announce if level == "info" else self.warn)(f"  {text}")
         self.bus.publish(self.keys.event(), encode(Event(t_s=self.tick * self.config.dt, text=text, level=level)))  # type: ignore[arg-type]
 
     def process_fault(self, fault: ProcessFault) -> None:
@@ -333,7 +337,7 @@ class Supervisor:
         try:
             recorder.process.wait(timeout=15)
         except subprocess.TimeoutExpired:  # it missed the end (or is still draining): tell it
-            self.announce("  the recorder did not see the end within 15 s: stopping it (SIGTERM)")
+            self.warn("  the recorder did not see the end within 15 s: stopping it (SIGTERM)")
             recorder.process.send_signal(signal.SIGTERM)
             try:
                 recorder.process.wait(timeout=15)
@@ -372,9 +376,12 @@ def run_distributed(
     authority: Authority | None = None,
     deployment: Deployment | None = None,
     testbed: NetworkNamespaces | None = None,
+    quiet: bool = False,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
+    ``quiet``: no info lines on stderr (the processes started, the robots appeared), only
+    warnings.
     ``netns_loss``: run every process in its own network namespace, with that
     packet loss on every namespace's outgoing link (deploy/netns.py).
     ``testbed``: namespaces the caller made (and removes), e.g. to cut a host's link.
@@ -395,6 +402,7 @@ def run_distributed(
             paper_literal,
             extra_args,
             announce=announce,
+            quiet=quiet,
             topology=topology,
             testbed=testbed,
             secure=secure,

@@ -118,7 +118,9 @@ def add_parser(sub: Any) -> None:
         "best with --mode realtime",
     )
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    run.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    run.add_argument(
+        "--quiet", action="store_true", help="no progress and no info lines on stderr, only warnings and errors"
+    )
     faults = run.add_argument_group(
         "link faults",
         "on every robot-to-robot link, added to the scenario's [[fault]] tables; "
@@ -193,6 +195,7 @@ def run_command(args: argparse.Namespace) -> int:
             secure=not args.insecure,
             authority=_authority(args),
             deployment=_deployment(args, scenario),
+            quiet=args.quiet,
         )
     finally:
         if not args.quiet and sys.stderr.isatty():
