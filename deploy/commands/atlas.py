@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from deploy.commands import add_cluster_argument
 from protocol.faults import FaultRule
 
 
@@ -40,12 +41,7 @@ def add_parser(sub: Any) -> None:
     at.add_argument("--out", type=Path, metavar="DIR", help="default: runs/atlas-<time>")
     at.add_argument("--no-pictures", action="store_true", help="CSV and table only")
     at.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    at.add_argument(
-        "--cluster",
-        metavar="ADDRESS",
-        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
-        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
-    )
+    add_cluster_argument(at)
     at.add_argument(
         "--table",
         type=Path,

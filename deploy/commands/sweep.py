@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from deploy.commands import add_cluster_argument
 from deploy.scenario import Override, ScenarioError, load_scenario
 
 MAX_SWEEP_SEEDS = 1000
@@ -35,12 +36,7 @@ def add_parser(sub: Any) -> None:
     sw.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default: the cores)")
     sw.add_argument("--out", type=Path, metavar="DIR", help="default: runs/sweep-<scenario>-<time>")
     sw.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    sw.add_argument(
-        "--cluster",
-        metavar="ADDRESS",
-        help="run the points on the Dask scheduler at ADDRESS (tcp://host:8786), or on a local "
-        "Dask cluster of N workers with local[:N] (docs/scale.md; default: local processes)",
-    )
+    add_cluster_argument(sw)
     sw.add_argument(
         "--mode",
         choices=["inprocess", "lockstep"],
