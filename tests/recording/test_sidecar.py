@@ -104,7 +104,7 @@ def test_the_recorder_process_runs_below_the_runs_priority(tmp_path: Path) -> No
         recorder = RecorderProcess(tmp_path / f"nice-{nice}.mcap", keys, config, nice=nice)
         try:
             deadline = time.monotonic() + 30
-            while os.getpriority(os.PRIO_PROCESS, recorder.process.pid) != os.nice(0) + nice:
+            while os.getpriority(os.PRIO_PROCESS, recorder.process.pid) != min(19, os.nice(0) + nice):  # 19: the floor
                 assert time.monotonic() < deadline, "the child never lowered its priority"
                 time.sleep(0.01)
         finally:
