@@ -11,7 +11,9 @@ world's truth of the tick at which the child flushes the file (so what the
 child has received is on disk after its flush), and whenever ``BUFFER_BYTES``
 are waiting; the pipe is enlarged to ``PIPE_BYTES`` so that a second of a large
 team fits without blocking. A child that falls behind by a full pipe holds the
-run back: nothing is dropped.
+run back: nothing is dropped. The child runs ``CHILD_NICE`` below the run's CPU
+priority, so that on a busy machine the run's loop goes first and the child
+catches up in its gaps; the pipe bounds how far behind it may fall.
 
 Crash safety: the child finishes the file when the pipe closes, which is at the
 end of the run and also when the run's process dies, even by SIGKILL: what is
