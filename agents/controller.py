@@ -123,6 +123,8 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
             centre = relation.d + obs.radius + j.radius
             if math.hypot(px - obs.x, py - obs.y) > centre:
                 direction = dyn.bearing(obs.x, obs.y, px, py)
+                if p.c11_pass_behind and dyn.segment_distance(j.x, j.y, obs.x, obs.y, px, py) < obs.radius + j.radius:
+                    direction = dyn.bearing(obs.x, obs.y, *dyn.behind_point(j.x, j.y, j.phi, centre))
                 rate = dyn.column_rate(obs.phi, direction, p.k_line)
                 attractors = ((p.k_line, direction),)
     else:

@@ -235,6 +235,12 @@ def direction_obstructed(psi_formation: float, psi_s: float, sigma_s: float) -> 
     return abs(wrap(psi_formation - psi_s)) < sigma_s
 
 
+def behind_point(x_j: float, y_j: float, phi_j: float, centre: float) -> tuple[float, float]:
+    """p_j - D h_j: the point a line follower makes for while its leader stands across the
+    straight path to its place (C11), so that it passes behind the leader."""
+    return x_j - centre * math.cos(phi_j), y_j - centre * math.sin(phi_j)
+
+
 def segment_distance(x: float, y: float, x_a: float, y_a: float, x_b: float, y_b: float) -> float:
     """Distance from the point (x, y) to the segment from (x_a, y_a) to (x_b, y_b)."""
     ux, uy = x_b - x_a, y_b - y_a

@@ -1,4 +1,4 @@
-"""Corrections C1-C10 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C11 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -200,3 +200,33 @@ def test_c10_safety_gap() -> None:
     assert corrected.summary["collisions"] == 0
     assert corrected.summary["min_separation_m"] > 0.05
     assert corrected.summary["converged"], corrected.summary["phases"]
+
+
+def test_c11_pass_behind() -> None:
+    without = run_case("c11-line-lock", c11_pass_behind=False)
+    assert not without.phase()["converged"], without.phase()
+    assert without.phase()["final_error_m"] > 5.0  # robots 3 and 4 drive off locked side by side
+    corrected = run_case("c11-line-lock")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+
+
+def test_c11_heads_behind_a_leader_across_the_path() -> None:
+    # a line follower (place on the leader's left, D = 0.7 m) 1.3 m to the leader's right:
+    # the straight path to its place runs through the leader's body
+    sensors = _sensors()
+    leader = LeaderState(x=0.0, y=0.0, phi=0.0, v=0.2, radius=0.1)
+    relation = Relation(robot=1, leader=0, kind="line", d=0.5, side=1)
+    obs = Observation(
+        x=0.0, y=-1.3, phi=math.pi / 2, v=0.2, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader
+    )
+    without = decide(obs, relation, sensors, Params().with_overrides({"c11_pass_behind": False}), 0.0, 0.0)
+    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    assert math.isclose(without.attractors[0][1], math.pi / 2)  # C9: straight at the place (0, 0.7)
+    # C11: the point D behind the leader, (-0.7, 0)
+    assert math.isclose(corrected.attractors[0][1], math.atan2(1.3, -0.7))
+    # beside the path (follower well behind the leader), C9 acts unchanged
+    behind = Observation(x=-1.5, y=-1.0, phi=0.0, v=0.2, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader)
+    a = decide(behind, relation, sensors, Params(), 0.0, 0.0)
+    b = decide(behind, relation, sensors, Params().with_overrides({"c11_pass_behind": False}), 0.0, 0.0)
+    assert a.attractors == b.attractors
