@@ -26,7 +26,7 @@ def phi_grid(samples: int) -> FloatArray:
 def heading_field(decision: Decision, phi: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(obstacle contribution, formation contribution) of phi-dot at each heading in ``phi``."""
     if decision.forcelets:
-        psi_s, lambda_s, sigma_s = (np.array(v) for v in zip(*decision.forcelets, strict=True))
+        psi_s, lambda_s, sigma_s = np.array(decision.forcelets).T
         f_obstacles = forcelet_field(phi, psi_s, lambda_s, sigma_s)
     else:
         f_obstacles = np.zeros_like(phi)

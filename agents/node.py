@@ -227,6 +227,10 @@ class AgentNode:
     def _diag(self, sense: Sense, diag: StepDiag, compute_us: float) -> Diag:
         decision, link = diag.decision, self.link
         f_obstacles, f_formation = heading_field(decision, self._phi_grid)
+        # the three samplings rounded and listed in one numpy call each, not three
+        field_obstacles, field_formation, field_total = np.round(
+            np.stack((f_obstacles, f_formation, f_obstacles + f_formation)), 4
+        ).tolist()
         return Diag(
             tick=sense.tick,
             t_s=sense.t_s,
@@ -253,9 +257,9 @@ class AgentNode:
             leader_age=diag.leader_age,
             leader_losses=self.state.leader_losses,
             command=self.state.command_seq,
-            field_obstacles=np.round(f_obstacles, 4).tolist(),
-            field_formation=np.round(f_formation, 4).tolist(),
-            field_total=np.round(f_obstacles + f_formation, 4).tolist(),
+            field_obstacles=field_obstacles,
+            field_formation=field_formation,
+            field_total=field_total,
         )
 
     def _diag_due(self, tick: int) -> bool:
