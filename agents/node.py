@@ -136,6 +136,9 @@ class AgentNode:
         except CodecError as error:
             self.malformed.note(key, error)
             return
+        if command.joins:  # robots that join live: their radii, before their relations take effect
+            radii = {**self.p.radii, **{spec.id: spec.radius for spec in command.joins}}
+            self.p = dataclasses.replace(self.p, radii=radii)
         self.state = receive_command(self.state, command, self.p)
         self._sync_links()
 

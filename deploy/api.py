@@ -131,10 +131,13 @@ def start(
     authority: Authority | None = None,
     speed: float = 1.0,
     announce: Callable[[str], None] | None = None,
+    spare_robots: int = 2,
 ) -> LiveRun | InProcessLiveRun:
     """A run to drive from this script (deploy/live.py); use it as ``with start(...) as run``.
     Lockstep (and inprocess, deploy/live_inprocess.py) holds before tick 0 until ``run.step``
-    or ``run.wait_until``; realtime runs at ``speed`` sim seconds per wall second."""
+    or ``run.wait_until``; realtime runs at ``speed`` sim seconds per wall second.
+    ``spare_robots``: lockstep, how many robots ``run.add_robot`` may add (their identities and
+    access-control rules are made at the start)."""
     scenario = _scenario(scenario)
     if mode == "inprocess":
         return InProcessLiveRun(
@@ -150,6 +153,7 @@ def start(
         authority=authority,
         speed=speed,
         announce=announce,
+        spare_robots=spare_robots,
     )
 
 

@@ -47,6 +47,7 @@ class LiveRun(Actions):
         authority: Authority | None = None,
         announce: Callable[[str], None] | None = None,
         speed: float = 1.0,
+        spare_robots: int = 2,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"a live run is 'lockstep' or 'realtime', got {mode!r}")
@@ -63,6 +64,7 @@ class LiveRun(Actions):
             secure=secure,
             authority=authority,
             driven=True,
+            spare_robots=spare_robots if mode == "lockstep" else 0,
         )
         self._latest: bytes | None = None
         self.supervisor.bus.subscribe(self.supervisor.keys.truth(), self._on_truth)

@@ -267,6 +267,20 @@ class AddRobot(LiveAction):
         return f"add a robot at ({self.x:g}, {self.y:g})"
 
 
+def check_spot(
+    action: AddRobot, radius: float, bounds: Sequence[float], bodies: Sequence[tuple[int, float, float, float]]
+) -> None:
+    """ScenarioError unless a body of ``radius`` at (action.x, action.y) is inside the arena
+    ``bounds`` and clear of every one of ``bodies`` (id, x, y, radius)."""
+    xmin, ymin, xmax, ymax = bounds
+    x, y = action.x, action.y
+    if not (xmin + radius <= x <= xmax - radius and ymin + radius <= y <= ymax - radius):
+        raise ScenarioError(f"add_robot: ({x:g}, {y:g}) is outside the arena {[xmin, ymin, xmax, ymax]}")
+    for other, ox, oy, other_radius in bodies:
+        if math.hypot(ox - x, oy - y) - other_radius - radius < 0:
+            raise ScenarioError(f"add_robot: ({x:g}, {y:g}) overlaps robot {other}: give a free spot")
+
+
 def formation_relations(
     formation: str,
     team: Sequence[int],
@@ -401,7 +415,8 @@ class Actions:
         """A robot that is not in the scenario joins the team at (x, y) with that heading, before
         the tick the run holds at, following robot ``follows`` (default: the highest-numbered
         live one) in a column at gap ``d`` until a switch names it. Returns its robot id (one more
-        than the largest). In-process runs only (a SupervisorError in a distributed run)."""
+        than the largest). In-process and lockstep runs (a lockstep run has ``spare_robots``
+        ids to give; a SupervisorError once they are used, and in realtime)."""
         action = AddRobot(x=x, y=y, phi=math.radians(heading_deg), follows=follows, d=d)
         self._act(action)
         assert action.robot is not None

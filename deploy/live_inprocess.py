@@ -10,7 +10,6 @@ other agents at once; freeze, resume and restart are for separate processes (loc
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -24,7 +23,7 @@ from agents.node import AgentNode
 from agents.params import Params
 from agents.step import receive_command
 from deploy.inprocess import InProcessTeam
-from deploy.live_actions import Actions, AddRobot, LiveAction
+from deploy.live_actions import Actions, AddRobot, LiveAction, check_spot
 from deploy.results import Result, from_recording
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, run_scenario
@@ -147,15 +146,11 @@ class InProcessLiveRun(Actions):
         team, world = self._team, self._team.world
         live = [a for a in self._agents() if a.id not in self.killed]
         radius = self.scenario.robots[0].radius
-        xmin, ymin, xmax, ymax = self.config.world.bounds
-        if not (xmin + radius <= action.x <= xmax - radius and ymin + radius <= action.y <= ymax - radius):
-            raise ScenarioError(
-                f"add_robot: ({action.x:g}, {action.y:g}) is outside the arena {[xmin, ymin, xmax, ymax]}"
-            )
-        for i, other in enumerate(world.ids):
-            gap = math.hypot(world.poses[i, 0] - action.x, world.poses[i, 1] - action.y) - world.radii[i] - radius
-            if gap < 0:
-                raise ScenarioError(f"add_robot: ({action.x:g}, {action.y:g}) overlaps robot {other}: give a free spot")
+        bodies = [
+            (rid, float(world.poses[i, 0]), float(world.poses[i, 1]), float(world.radii[i]))
+            for i, rid in enumerate(world.ids)
+        ]
+        check_spot(action, radius, self.config.world.bounds, bodies)
         leader = action.follows if action.follows is not None else max(a.id for a in live)
         if leader not in {a.id for a in live}:
             raise ScenarioError(f"add_robot: no live robot {leader} to follow")

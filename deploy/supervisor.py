@@ -35,6 +35,7 @@ from deploy.deployment import Deployment
 from deploy.hold import HoldControl
 from deploy.hosts import Placement
 from deploy.identities import RunIdentities
+from deploy.live_actions import check_spot
 from deploy.liveliness import LivelinessWatch
 from deploy.mesh import PEER_MAX_ROBOTS, MeshPlan, resolve_topology
 from deploy.netns import NetworkNamespaces
@@ -43,10 +44,10 @@ from deploy.process_faults import START_TIMEOUT_S, apply_process_fault, due
 from deploy.report import report
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
-from deploy.scenario import ProcessFault, Scenario
+from deploy.scenario import ProcessFault, Scenario, ScenarioError
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, Event, LinkCommand, TeamCommand, WorldTick
+from protocol.messages import Control, Event, LinkCommand, Relation, RobotSpec, TeamCommand, Truth, WorldTick
 from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
@@ -87,8 +88,15 @@ class Supervisor:
         deployment: Deployment | None = None,
         driven: bool = False,
         quiet: bool = False,
+        spare_robots: int = 0,
     ) -> None:
         self.driven = driven
+        if spare_robots < 0:
+            raise ValueError(f"spare_robots must be >= 0, got {spare_robots}")
+        first_spare = max(r.id for r in scenario.robots) + 1
+        self.spares = list(range(first_spare, first_spare + spare_robots))
+        """Robot ids ``add_robot`` gives, in order: their identities and access-control rules are
+        made with the run's (every session's policy is fixed when it opens)."""
         self.topology = resolve_topology(
             topology,
             len(scenario.robots),
@@ -123,7 +131,7 @@ class Supervisor:
             self.identities = RunIdentities(
                 Path(self._logs.name) / "keys",
                 self.keys,
-                [r.id for r in scenario.robots],
+                [*(r.id for r in scenario.robots), *self.spares],
                 authority,
                 hosts=hosts,
                 routers=[role_of(r) for r in self.placement.routers()] if self.placement else (),
@@ -170,8 +178,10 @@ class Supervisor:
         self.link_commands = 0  # the link commands sent so far (their seq)
         self._last_link: LinkCommand | None = None
         self.ctl: CtlServer | None = None
-        payload = encode(self.config)
-        self.bus.serve(self.keys.run_config(), lambda: payload)
+        self._config_payload = encode(self.config)
+        self.bus.serve(self.keys.run_config(), lambda: self._config_payload)
+        self._truth: bytes | None = None  # the latest world/truth (add_robot's free spot)
+        self.bus.subscribe(self.keys.truth(), self._on_truth)
         self.bus.watch_liveliness(self.keys.alive("**"), self.watch.on_liveliness)
         self.bus.subscribe(self.keys.tick(), self._on_tick)
         self.bus.subscribe(self.keys.control(), self.hold.on_control)
@@ -180,6 +190,9 @@ class Supervisor:
     def ended(self) -> float | None:
         """perf_counter when the world announced the end."""
         return self.hold.ended
+
+    def _on_truth(self, key: str, payload: bytes) -> None:
+        self._truth = payload
 
     def _on_tick(self, key: str, payload: bytes) -> None:
         with contextlib.suppress(CodecError):
@@ -275,11 +288,60 @@ class Supervisor:
         return self.children.agent(robot) is not None
 
     def join_robot(self, action: AddRobot) -> int:
-        """A robot that is not in the scenario: in-process runs only."""
-        raise SupervisorError(
-            "add_robot: for in-process runs (formations.start(..., mode='inprocess')); "
-            "a distributed run's team is its scenario's"
+        """A robot that is not in the scenario joins at this hold (lockstep): the next spare id.
+        Its agent process starts with a run configuration that holds it (``run/config``) and
+        the world holds until it is up; then one team command at the held tick (``joins``)
+        tells the world to add its body and every agent its radius and relation, and the loop
+        sends the new agent the commands so far (as to a restarted one) before the go.  The free
+        spot is checked against the latest truth the supervisor has (at most two ticks old)."""
+        holding = self.hold.holding
+        if self.mode != "lockstep" or holding is None:
+            raise SupervisorError(
+                "add_robot: for lockstep and in-process runs (formations.start(..., mode='lockstep'))"
+            )
+        if not self.spares:
+            raise SupervisorError(
+                "add_robot: no spare robot id left: start the run with a larger spare_robots "
+                "(formations.start(..., spare_robots=N))"
+            )
+        radius = self.scenario.robots[0].radius
+        truth = decode(self._truth, Truth) if self._truth is not None else None
+        bodies = {r.id: (r.id, r.x, r.y, r.radius) for r in self.config.robots}
+        alive = {r.id for r in self.config.robots} - set(self.hold.gone)
+        for r in truth.robots if truth is not None else []:
+            bodies[r.id] = (r.id, r.x, r.y, bodies[r.id][3]) if r.id in bodies else (r.id, r.x, r.y, radius)
+            if not r.alive:
+                alive.discard(r.id)
+        check_spot(action, radius, self.config.world.bounds, list(bodies.values()))
+        leader = action.follows if action.follows is not None else max(alive)
+        if leader not in alive:
+            raise ScenarioError(f"add_robot: no live robot {leader} to follow")
+        robot = self.spares.pop(0)
+        relation = Relation(robot=robot, leader=leader, kind="column", d=action.d)
+        spec = RobotSpec(id=robot, radius=radius, x=action.x, y=action.y, phi=action.phi)
+        self.config = msgspec.structs.replace(
+            self.config, robots=[*self.config.robots, spec], relations=[*self.config.relations, relation]
         )
+        self._config_payload = encode(self.config)
+        name = f"robot/{robot}"
+        seen = self.watch.appearances.get(name, 0)
+        self.spawn_agent(robot)
+        self.watch.wait_reappeared(name, seen, START_TIMEOUT_S)
+        self.team_command(
+            TeamCommand(
+                seq=self.commands + 1,
+                tick=holding,
+                t_s=round(holding * self.config.dt, 9),
+                relations=[relation],
+                joins=[spec],
+            )
+        )
+        self.resend_schedule = True
+        self.event(
+            f"live: robot {robot} joins at ({action.x:g}, {action.y:g}), following robot {leader} "
+            f"(column, d = {action.d:g} m)"
+        )
+        return robot
 
     def team_command(self, command: TeamCommand) -> None:
         """Send a team command (a live switch or target move); it counts in the seq numbering."""

@@ -216,6 +216,9 @@ class TeamCommand(Message, frozen=True, kw_only=True, tag="command"):
     formation: str | None = None
     relations: list[Relation] | None = None
     target: tuple[Finite, Finite] | None = None
+    joins: list[RobotSpec] | None = None
+    """Robots that join the run at ``tick`` (a live ``add_robot``): the world adds their bodies
+    at rest, the agents learn their radii; ``relations`` holds their relations."""
 
 
 class LinkCommand(Message, frozen=True, kw_only=True, tag="link"):

@@ -122,6 +122,7 @@ class Recorder:
         self._ir: dict[int, list[float]] = {}
         self._trails = {r.id: scene.Trail(r.id, int(TRAIL_S * 2)) for r in config.robots}
         self._pending: list[TeamCommand] = []
+        self._seen_commands: set[int] = set()
         self._zeta = list(config.sensors.zeta)
         self.live = LiveView(options.live_port) if options.live_port is not None else None
         faults = options.faults or {f"link {k}": rule.describe() for k, rule in enumerate(config.faults)}
@@ -253,7 +254,10 @@ class Recorder:
             sense = cast(Sense, message)
             self._ir[sense.robot] = sense.ir_m
         elif kind is TeamCommand:
-            self._pending.append(cast(TeamCommand, message))
+            command = cast(TeamCommand, message)
+            if command.seq not in self._seen_commands:  # a resent one (to a new agent) once
+                self._seen_commands.add(command.seq)
+                self._pending.append(command)
 
     _now = 0.0
 
@@ -278,7 +282,18 @@ class Recorder:
             self.event(t, self._marks.pop(0)[1], LogLevel.Warning, "faults")
         for command in [c for c in self._pending if c.tick <= truth.tick]:
             self._pending.remove(command)
-            if command.relations is not None:
+            for spec in command.joins or []:  # a robot that joins live: its channels and trail
+                self._radii[spec.id] = spec.radius
+                self._bundled[spec.id] = (
+                    self.keys.topic(self.keys.sense(spec.id)),
+                    self.keys.topic(self.keys.cmd(spec.id)),
+                )
+                self._trails.setdefault(spec.id, scene.Trail(spec.id, int(TRAIL_S * 2)))
+            if command.joins and command.relations is not None:  # the team, with the robots that join
+                joined = {r.robot: r for r in [*self._relations, *command.relations]}
+                self._relations = sorted(joined.values(), key=lambda r: r.robot)
+                self._write_architecture(t, "custom", self._relations)
+            elif command.relations is not None:
                 self._relations = list(command.relations)
                 self._write_architecture(t, command.formation or "custom", command.relations)
                 self.event(t, f"formation switch to {command.formation}")

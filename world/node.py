@@ -136,6 +136,9 @@ class WorldNode:
         for command in [c for c in self._pending if c.tick <= self.tick]:
             if command.target is not None:
                 self.target = command.target
+            for spec in command.joins or []:
+                if spec.id not in self.index:
+                    self.add_body(spec.id, spec.radius, spec.x, spec.y, spec.phi)
         self._pending = [c for c in self._pending if c.tick > self.tick]
 
     def begin_tick(self) -> None:
@@ -220,8 +223,9 @@ class WorldNode:
         self.tick += 1
 
     def add_body(self, robot: int, radius: float, x: float, y: float, phi: float) -> None:
-        """A robot joins the run (a live ``add_robot``, in-process): its body at rest, sensed and
-        integrated from the next tick this world begins."""
+        """A robot joins the run (a live ``add_robot``: in-process directly, distributed by a
+        TeamCommand's ``joins``): its body at rest, sensed and integrated from the next tick
+        this world begins."""
         self.ids.append(robot)
         self.index[robot] = len(self.ids) - 1
         self.radii = np.append(self.radii, radius)
