@@ -85,3 +85,14 @@ def test_an_added_robot_joins_a_distributed_lockstep_run_deterministically(tmp_p
     truths = _check_joined(tmp_path / "a.mcap", "lockstep")
     _joined_run(tmp_path / "b.mcap", "lockstep")
     assert read_recording(tmp_path / "b.mcap").truths == truths
+
+
+@pytest.mark.multiprocess
+def test_add_robot_beyond_the_spare_ids_is_refused(tmp_path: Path) -> None:
+    scenario = formations.load("fig9-diamond-column", duration_s=1.0)
+    with formations.start(scenario, mode="lockstep", out=tmp_path / "d.mcap", spare_robots=0) as run:
+        run.step(2)
+        with pytest.raises(formations.SupervisorError, match="no spare robot id left: start the run with a larger"):
+            run.add_robot(-3.0, 0.0)
+    assert run.result.complete
+    assert {len(t.robots) for t in read_recording(tmp_path / "d.mcap").truths} == {4}
