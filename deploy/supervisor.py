@@ -289,10 +289,10 @@ class Supervisor:
 
     def join_robot(self, action: AddRobot) -> int:
         """A robot that is not in the scenario joins at this hold (lockstep): the next spare id.
-        Its agent process starts with a run configuration that holds it (``run/config``) and
-        the world holds until it is up; then one team command at the held tick (``joins``)
-        tells the world to add its body and every agent its radius and relation, and the loop
-        sends the new agent the commands so far (as to a restarted one) before the go.  The free
+        One team command at the held tick (``joins``) tells the world to add its body and every
+        agent its radius and relation; its agent process starts with a run configuration that
+        holds it (``run/config``), the world holds until it is up, and the loop sends it the
+        commands so far (as to a restarted agent) before the go.  The free
         spot is checked against the latest truth the supervisor has (at most two ticks old)."""
         holding = self.hold.holding
         if self.mode != "lockstep" or holding is None:
@@ -323,10 +323,8 @@ class Supervisor:
             self.config, robots=[*self.config.robots, spec], relations=[*self.config.relations, relation]
         )
         self._config_payload = encode(self.config)
-        name = f"robot/{robot}"
-        seen = self.watch.appearances.get(name, 0)
-        self.spawn_agent(robot)
-        self.watch.wait_reappeared(name, seen, START_TIMEOUT_S)
+        # the join goes out first, long before the go (the new process takes a while to come
+        # up), so the world and every agent have it before the held tick begins
         self.team_command(
             TeamCommand(
                 seq=self.commands + 1,
@@ -336,6 +334,15 @@ class Supervisor:
                 joins=[spec],
             )
         )
+        name = f"robot/{robot}"
+        seen = self.watch.appearances.get(name, 0)
+        try:
+            self.spawn_agent(robot)
+            self.watch.wait_reappeared(name, seen, START_TIMEOUT_S)
+        except SupervisorError:
+            self.hold.gone.append(robot)  # its body stays, at rest; the world waits for no agent
+            self.event(f"robot {robot}'s agent did not come up: its body stays at rest", "warning")
+            raise
         self.resend_schedule = True
         self.event(
             f"live: robot {robot} joins at ({action.x:g}, {action.y:g}), following robot {leader} "

@@ -92,6 +92,7 @@ class WorldNode:
         self.missed = 0
         self.after_cmd: Callable[[], None] | None = None
         self._pending: list[TeamCommand] = []
+        self._dead_on_arrival: set[int] = set()  # robots gone before their body joined
         self._subs = [
             bus.subscribe(keys.cmd_all(), self.on_cmd),
             bus.subscribe(keys.team_command(), self.on_command),
@@ -231,10 +232,17 @@ class WorldNode:
         self.radii = np.append(self.radii, radius)
         self.poses = np.vstack([self.poses, [x, y, phi]])
         self.v, self.omega = np.append(self.v, 0.0), np.append(self.omega, 0.0)
-        self.alive = np.append(self.alive, True)
+        self.alive = np.append(self.alive, robot not in self._dead_on_arrival)
 
     def set_alive(self, robot: int, alive: bool) -> None:
-        self.alive[self.index[robot]] = alive
+        """A robot's process is up (or gone); for a robot whose body has not joined yet, how it
+        joins."""
+        if robot in self.index:
+            self.alive[self.index[robot]] = alive
+        elif alive:
+            self._dead_on_arrival.discard(robot)
+        else:
+            self._dead_on_arrival.add(robot)
 
     def close(self) -> None:
         self.malformed.flush()

@@ -133,8 +133,7 @@ class WorldProcess:
             self.started.set()
         elif control.action == "go":
             for robot in control.gone:
-                if robot in self.world.index:
-                    self.world.set_alive(robot, False)
+                self.world.set_alive(robot, False)
             self.released.add(control.tick)
             self.go.notify_all()
         elif control.action == "hold-at" and not self.realtime:
