@@ -65,7 +65,7 @@ def check_identity(state: dict[str, Any], identity: Path | None) -> None:
 def add_ctl_parser(sub: Any) -> None:
     ctl = sub.add_parser(
         "ctl",
-        help="act on a running run: kill, freeze, resume, restart a robot, switch, move the target, link faults",
+        help="act on a running run: kill, freeze, resume, restart, add a robot, switch, move the target, link faults",
         description="Live actions on a run started by `formations run` or `formations.start` (docs/api.md).",
     )
     ctl.add_argument("run", type=Path, metavar="RUN", help="the run's recording (RUN.mcap) or its RUN.mcap.run.json")
@@ -95,6 +95,12 @@ def add_ctl_parser(sub: Any) -> None:
     target = actions.add_parser("target", help="move the team's target from the next tick on")
     target.add_argument("x", type=float)
     target.add_argument("y", type=float)
+    add = actions.add_parser("add", help="a robot that is not in the scenario joins at (X, Y) (lockstep)")
+    add.add_argument("x", type=float)
+    add.add_argument("y", type=float)
+    add.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="its heading (default 0 deg)")
+    add.add_argument("--follows", type=int, metavar="I", help="the robot it follows (default: the highest-numbered)")
+    add.add_argument("--d", type=float, default=0.5, metavar="M", help="the gap to it (default 0.5 m)")
     link = actions.add_parser(
         "link",
         help="a link fault on SENDER -> RECEIVER from the next tick on (a [[fault]] table), or --restore",
@@ -123,6 +129,15 @@ def _action_request(args: argparse.Namespace) -> dict[str, Any]:
         return {"action": "switch", "formation": args.formation, "robots": args.robots, "d": args.d}
     if args.action == "target":
         return {"action": "target", "x": args.x, "y": args.y}
+    if args.action == "add":
+        return {
+            "action": "add",
+            "x": args.x,
+            "y": args.y,
+            "heading_deg": args.heading,
+            "follows": args.follows,
+            "d": args.d,
+        }
     if args.action == "link":
         values = {name: getattr(args, name) for name in LINK_FIELDS if getattr(args, name) is not None}
         request = {"action": "link", "sender": args.sender, "receiver": args.receiver, "until_s": args.until}

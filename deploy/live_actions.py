@@ -264,7 +264,8 @@ class AddRobot(LiveAction):
         return round(self.now_tick(supervisor) * supervisor.config.dt, 9)
 
     def describe(self) -> str:
-        return f"add a robot at ({self.x:g}, {self.y:g})"
+        who = "a robot" if self.robot is None else f"robot {self.robot}"
+        return f"add {who} at ({self.x:g}, {self.y:g})"
 
 
 def check_spot(
@@ -322,7 +323,8 @@ def formation_relations(
 def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radius: float) -> LiveAction:
     """A live action from its JSON form (``formations ctl``): ``{"action": "kill", "robot": 0}``,
     ``{"action": "switch", "formation": "line", "robots": [1, 2], "d": 0.5}``,
-    ``{"action": "target", "x": 1.0, "y": 2.0}``, ``{"action": "link", "sender": "0", "receiver":
+    ``{"action": "target", "x": 1.0, "y": 2.0}``, ``{"action": "add", "x": -3.0, "y": 0.0,
+    "heading_deg": 0.0, "follows": 3, "d": 0.5}``, ``{"action": "link", "sender": "0", "receiver":
     "1", "drop": 1.0}`` (``"restore": true`` ends that link's rules); ScenarioError for anything else."""
     action = request.get("action")
     try:
@@ -337,6 +339,15 @@ def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radiu
             )
         if action == "target":
             return MoveTarget(x=float(request["x"]), y=float(request["y"]))
+        if action == "add":
+            follows = request.get("follows")
+            return AddRobot(
+                x=float(request["x"]),
+                y=float(request["y"]),
+                phi=math.radians(float(request.get("heading_deg", 0.0))),
+                follows=None if follows is None else int(follows),
+                d=float(request.get("d", DEFAULT_GAP_M)),
+            )
         if action == "link":
             sender, receiver = str(request.get("sender", "*")), str(request.get("receiver", "*"))
             if request.get("restore"):
@@ -350,7 +361,7 @@ def action_from_request(request: Mapping[str, Any], robots: Sequence[int], radiu
         if isinstance(error, ScenarioError):
             raise
         raise ScenarioError(f"{action}: a malformed request ({error!r})") from None
-    known = ", ".join([*PROCESS_ACTIONS, "switch", "target", "link"])
+    known = ", ".join([*PROCESS_ACTIONS, "switch", "target", "add", "link"])
     raise ScenarioError(f"unknown action {action!r}: one of {known}")
 
 

@@ -295,10 +295,12 @@ class Supervisor:
         commands so far (as to a restarted agent) before the go.  The free
         spot is checked against the latest truth the supervisor has (at most two ticks old)."""
         holding = self.hold.holding
-        if self.mode != "lockstep" or holding is None:
+        if self.mode != "lockstep":
             raise SupervisorError(
                 "add_robot: for lockstep and in-process runs (formations.start(..., mode='lockstep'))"
             )
+        if holding is None:
+            raise SupervisorError("add_robot: a robot joins while the world holds: give formations ctl --at T")
         if not self.spares:
             raise SupervisorError(
                 "add_robot: no spare robot id left: start the run with a larger spare_robots "

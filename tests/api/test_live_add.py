@@ -14,6 +14,7 @@ from deploy.live_actions import formation_relations
 from protocol.messages import Truth
 from recording.metrics import PhaseSpec, reference_errors
 from recording.reader import read_recording
+from tests.api.test_ctl import _ctl
 from tests.deploy.test_faults import _events
 
 COLUMN = [{"at_s": 0, "formation": "column", "converge_within_s": 30}]
@@ -96,3 +97,23 @@ def test_add_robot_beyond_the_spare_ids_is_refused(tmp_path: Path) -> None:
             run.add_robot(-3.0, 0.0)
     assert run.result.complete
     assert {len(t.robots) for t in read_recording(tmp_path / "d.mcap").truths} == {4}
+
+
+@pytest.mark.multiprocess
+def test_ctl_adds_a_robot_to_a_driven_lockstep_run(tmp_path: Path) -> None:
+    scenario = formations.load("fig9-diamond-column", duration_s=1.0)
+    out = tmp_path / "c.mcap"
+    with formations.start(scenario, mode="lockstep", out=out, spare_robots=1) as run:
+        run.step(2)
+        done = _ctl(str(out), "add", "-3", "0", "--heading", "90", "--follows", "0")
+        assert done.returncode == 0 and done.stdout.startswith("add robot 4 at (-3, 0): at t = 0.1"), done.stderr
+        again = _ctl(str(out), "add", "-3", "1")
+        assert again.returncode != 0 and "no spare robot id left" in again.stderr, again.stderr
+        run.step(3)
+    truths = read_recording(out).truths
+    assert [len(t.robots) for t in truths[1:3]] == [4, 5]
+    joined = truths[2].robots[4]
+    assert (joined.id, joined.x, joined.y, joined.phi) == (4, -3.0, 0.0, math.radians(90))
+    assert truths[-1].robots[4].alive
+    texts = [text for _, _, text in _events(out)]
+    assert any("live: robot 4 joins at (-3, 0), following robot 0 (column, d = 0.5 m)" in t for t in texts), texts
