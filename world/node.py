@@ -92,6 +92,7 @@ class WorldNode:
         self.missed = 0
         self.after_cmd: Callable[[], None] | None = None
         self._pending: list[TeamCommand] = []
+        self._dead_on_arrival: set[int] = set()  # robots gone before their body joined
         self._subs = [
             bus.subscribe(keys.cmd_all(), self.on_cmd),
             bus.subscribe(keys.team_command(), self.on_command),
@@ -136,6 +137,9 @@ class WorldNode:
         for command in [c for c in self._pending if c.tick <= self.tick]:
             if command.target is not None:
                 self.target = command.target
+            for spec in command.joins or []:
+                if spec.id not in self.index:
+                    self.add_body(spec.id, spec.radius, spec.x, spec.y, spec.phi)
         self._pending = [c for c in self._pending if c.tick > self.tick]
 
     def begin_tick(self) -> None:
@@ -220,17 +224,25 @@ class WorldNode:
         self.tick += 1
 
     def add_body(self, robot: int, radius: float, x: float, y: float, phi: float) -> None:
-        """A robot joins the run (a live ``add_robot``, in-process): its body at rest, sensed and
-        integrated from the next tick this world begins."""
+        """A robot joins the run (a live ``add_robot``: in-process directly, distributed by a
+        TeamCommand's ``joins``): its body at rest, sensed and integrated from the next tick
+        this world begins."""
         self.ids.append(robot)
         self.index[robot] = len(self.ids) - 1
         self.radii = np.append(self.radii, radius)
         self.poses = np.vstack([self.poses, [x, y, phi]])
         self.v, self.omega = np.append(self.v, 0.0), np.append(self.omega, 0.0)
-        self.alive = np.append(self.alive, True)
+        self.alive = np.append(self.alive, robot not in self._dead_on_arrival)
 
     def set_alive(self, robot: int, alive: bool) -> None:
-        self.alive[self.index[robot]] = alive
+        """A robot's process is up (or gone); for a robot whose body has not joined yet, how it
+        joins."""
+        if robot in self.index:
+            self.alive[self.index[robot]] = alive
+        elif alive:
+            self._dead_on_arrival.discard(robot)
+        else:
+            self._dead_on_arrival.add(robot)
 
     def close(self) -> None:
         self.malformed.flush()
