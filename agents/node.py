@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from typing import TypeVar
 
 import numpy as np
 
@@ -38,9 +39,11 @@ from protocol.codec import CodecError, decode, encode
 from protocol.faults import LinkStats
 from protocol.keys import Keys
 from protocol.malformed import MalformedLog
-from protocol.messages import FIELD_SAMPLES, Diag, Event, LinkCommand, RunConfig, Sense, State, TeamCommand
+from protocol.messages import FIELD_SAMPLES, Diag, Event, LinkCommand, Message, RunConfig, Sense, State, TeamCommand
 
 log = logging.getLogger(__name__)
+
+M = TypeVar("M", bound=Message)
 
 
 def _now_ms() -> float:
@@ -122,6 +125,15 @@ class AgentNode:
 
     # --- callbacks --------------------------------------------------------------
 
+    def _received(self, key: str, payload: bytes, kind: type[M]) -> M | None:
+        """Count one message and decode it; a malformed one is noted and gives None."""
+        self.messages += 1
+        try:
+            return decode(payload, kind)
+        except CodecError as error:
+            self.malformed.note(key, error)
+            return None
+
     def on_team(self, key: str, payload: bytes) -> None:
         """``team/command`` or ``team/link``: one subscription for both."""
         if key == self.keys.team_link():
@@ -130,11 +142,8 @@ class AgentNode:
             self.on_command(key, payload)
 
     def on_command(self, key: str, payload: bytes) -> None:
-        self.messages += 1
-        try:
-            command = decode(payload, TeamCommand)
-        except CodecError as error:
-            self.malformed.note(key, error)
+        command = self._received(key, payload, TeamCommand)
+        if command is None:
             return
         if command.joins:  # robots that join live: their radii, before their relations take effect
             radii = {**self.p.radii, **{spec.id: spec.radius for spec in command.joins}}
@@ -144,11 +153,8 @@ class AgentNode:
 
     def on_link(self, key: str, payload: bytes) -> None:
         """The run's link faults changed live: the latest command's rules, from its tick on."""
-        self.messages += 1
-        try:
-            command = decode(payload, LinkCommand)
-        except CodecError as error:
-            self.malformed.note(key, error)
+        command = self._received(key, payload, LinkCommand)
+        if command is None:
             return
         if command.seq <= self._link_seq:
             return
@@ -169,11 +175,8 @@ class AgentNode:
         self._try_step()  # a sense may be waiting for the leader that just died
 
     def on_sense(self, key: str, payload: bytes) -> None:
-        self.messages += 1
-        try:
-            sense = decode(payload, Sense)
-        except CodecError as error:
-            self.malformed.note(key, error)
+        sense = self._received(key, payload, Sense)
+        if sense is None:
             return
         if sense.robot != self.id or len(sense.ir_m) != len(self.p.sensors.zeta):
             self.malformed.note(key, f"sense for robot {sense.robot} with {len(sense.ir_m)} readings")
@@ -193,11 +196,8 @@ class AgentNode:
         self._try_step()
 
     def on_leader_state(self, key: str, payload: bytes) -> None:
-        self.messages += 1
-        try:
-            message = decode(payload, State)
-        except CodecError as error:
-            self.malformed.note(key, error)
+        message = self._received(key, payload, State)
+        if message is None:
             return
         link = self.state.links.get(message.robot)
         if link is None:
