@@ -35,6 +35,9 @@ await context.addInitScript((t) => {
   window.showOpenFilePicker = async () => [{ kind: "file", name: "layout.json", getFile: async () => new File([t], "layout.json", { type: "application/json" }) }];
 }, layoutText);
 const page = await context.newPage();
+// a live page renders every frame it receives; on two busy cores a click can wait long for
+// the main thread: every action gets the screenshots' bound, not playwright's 30 s
+page.setDefaultTimeout(90000);
 page.on("pageerror", (e) => summary.pageErrors.push(String(e).slice(0, 1000)));
 const panels = page.locator('[data-testid^="panel-mouseenter-container"]');
 const panelIdList = () => panels.evaluateAll((els) => els.map((e) => (e.getAttribute("data-testid") ?? "").replace("panel-mouseenter-container", "").trim()));
