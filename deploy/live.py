@@ -64,7 +64,7 @@ class LiveRun(Actions):
             secure=secure,
             authority=authority,
             driven=True,
-            spare_robots=spare_robots if mode == "lockstep" else 0,
+            spare_robots=spare_robots,
         )
         self._latest: bytes | None = None
         self.supervisor.bus.subscribe(self.supervisor.keys.truth(), self._on_truth)

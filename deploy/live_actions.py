@@ -23,7 +23,7 @@ from typing import Any, Protocol
 from agents.formations import CATALOGUE, validate_team
 from deploy.scenario import PROCESS_ACTIONS, ProcessFault, Scenario, ScenarioError
 from protocol.faults import FOREVER, FaultRule
-from protocol.messages import LinkCommand, Relation, RunConfig, TeamCommand
+from protocol.messages import LinkCommand, Relation, RobotSpec, RunConfig, TeamCommand, Truth
 
 
 class Target(Protocol):
@@ -257,15 +257,31 @@ class AddRobot(LiveAction):
     follows: int | None = None
     d: float = DEFAULT_GAP_M
     robot: int | None = field(default=None, init=False)
+    tick: int | None = field(default=None, init=False)
+    """The tick its body joins on (the held one; realtime: the next after the latest published)."""
     sent_ahead = False
 
     def perform(self, supervisor: Target) -> float:
         self.robot = supervisor.join_robot(self)
-        return round(self.now_tick(supervisor) * supervisor.config.dt, 9)
+        tick = self.now_tick(supervisor) if self.tick is None else self.tick
+        return round(tick * supervisor.config.dt, 9)
 
     def describe(self) -> str:
         who = "a robot" if self.robot is None else f"robot {self.robot}"
         return f"add {who} at ({self.x:g}, {self.y:g})"
+
+
+def truth_bodies(
+    truth: Truth | None, robots: Sequence[RobotSpec], radius: float
+) -> list[tuple[int, float, float, float]]:
+    """Every body (id, x, y, radius) as ``truth`` has it (the run's config's start poses for a
+    robot it leaves out; ``radius`` for one the config lacks). In-process and distributed runs
+    check a new robot's spot against the same truth: the latest the script has (in lockstep,
+    held before tick k, that of tick k - 2), so the same add is taken or refused in both."""
+    bodies = {r.id: (r.id, r.x, r.y, r.radius) for r in robots}
+    for r in truth.robots if truth is not None else []:
+        bodies[r.id] = (r.id, r.x, r.y, bodies[r.id][3] if r.id in bodies else radius)
+    return list(bodies.values())
 
 
 def check_spot(

@@ -23,7 +23,7 @@ from agents.node import AgentNode
 from agents.params import Params
 from agents.step import receive_command
 from deploy.inprocess import InProcessTeam
-from deploy.live_actions import Actions, AddRobot, LiveAction, check_spot
+from deploy.live_actions import Actions, AddRobot, LiveAction, check_spot, truth_bodies
 from deploy.results import Result, from_recording
 from deploy.runconfig import run_config, schedule
 from deploy.runner import RunResult, default_out, run_metadata, run_scenario
@@ -146,11 +146,17 @@ class InProcessLiveRun(Actions):
         team, world = self._team, self._team.world
         live = [a for a in self._agents() if a.id not in self.killed]
         radius = self.scenario.robots[0].radius
-        bodies = [
-            (rid, float(world.poses[i, 0]), float(world.poses[i, 1]), float(world.radii[i]))
+        robots = [
+            RobotSpec(
+                id=rid,
+                radius=float(world.radii[i]),
+                x=float(world.poses[i, 0]),
+                y=float(world.poses[i, 1]),
+                phi=float(world.poses[i, 2]),
+            )
             for i, rid in enumerate(world.ids)
         ]
-        check_spot(action, radius, self.config.world.bounds, bodies)
+        check_spot(action, radius, self.config.world.bounds, truth_bodies(self.truth(), robots, radius))
         leader = action.follows if action.follows is not None else max(a.id for a in live)
         if leader not in {a.id for a in live}:
             raise ScenarioError(f"add_robot: no live robot {leader} to follow")
@@ -164,16 +170,6 @@ class InProcessLiveRun(Actions):
             agent.state = msgspec.structs.replace(
                 agent.state, team=mine, followers=followers_by_leader(mine.values(), agent.p.radii)
             )
-        robots = [
-            RobotSpec(
-                id=rid,
-                radius=float(world.radii[i]),
-                x=float(world.poses[i, 0]),
-                y=float(world.poses[i, 1]),
-                phi=float(world.poses[i, 2]),
-            )
-            for i, rid in enumerate(world.ids)
-        ]
         robots.append(RobotSpec(id=robot, radius=radius, x=action.x, y=action.y, phi=action.phi))
         config = msgspec.structs.replace(world.config, robots=robots, relations=list(relations.values()))
         node = AgentNode(team.bus, team.keys, robot, config, self.params)
@@ -189,6 +185,17 @@ class InProcessLiveRun(Actions):
         node.adopt_link_seq(reference)
         world.add_body(robot, radius, action.x, action.y, action.phi)
         self.joined.append(node)
+        # the distributed run's join (deploy/supervisor.py): the recorder learns the robot's
+        # channels and writes the team with it; the world and the agents hold it already
+        self.team_command(
+            TeamCommand(
+                seq=self.commands + 1,
+                tick=self.tick,
+                t_s=round(self.tick * self.config.dt, 9),
+                relations=[relation],
+                joins=[robots[-1]],
+            )
+        )
         self.event(
             f"live: robot {robot} joins at ({action.x:g}, {action.y:g}), following robot {leader} "
             f"(column, d = {action.d:g} m)"

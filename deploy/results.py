@@ -7,7 +7,7 @@ recording opened later give the same object; a run measured without a recording
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deploy.report import report
-from protocol.messages import Relation
+from protocol.messages import Relation, Truth
 from recording.metrics import PhaseSpec, reference_errors
 from recording.reader import Recording, read_recording
-from recording.records import ArchitectureRecord
+from recording.records import ArchitectureRecord, TruthRecord
 from recording.truth_log import TruthLog
 
 
@@ -45,18 +45,20 @@ class Result:
 
     @property
     def poses(self) -> NDArray[np.float64]:
-        """(T, N, 3) x, y, phi of every robot, robots in id order (NaN where a tick left one out)."""
+        """(T, N, 3) x, y, phi of every robot, robots in id order: the scenario's team, then every
+        robot added live (``add_robot``); NaN where a tick has no such robot (before it joins)."""
         return self._arrays.poses
 
     @property
     def alive(self) -> NDArray[np.bool_]:
-        """(T, N) whether each robot's agent was alive, as the world saw it."""
+        """(T, N) whether each robot's agent was alive, as the world saw it (False before a robot
+        added live joins)."""
         return self._arrays.alive
 
     @property
     def error(self) -> NDArray[np.float64]:
         """(T,) formation error E(t) = max_i e_i (m), each tick against the formation commanded
-        then (the scenario's phases and every live switch)."""
+        then (the scenario's phases, every live switch and the relation of a robot added live)."""
         return self._arrays.error
 
     def __repr__(self) -> str:
@@ -133,12 +135,29 @@ def architecture_phases(architectures: list[ArchitectureRecord], dt: float) -> l
     return phases
 
 
-def team_error(recording: Recording) -> NDArray[np.float64]:
-    """E(t) of a recording, each tick against the architecture recorded for it."""
+def _team_arrays(truths: Sequence[TruthRecord | Truth], n: int) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """(T, N, 3) poses and (T, N) alive of robots 0 .. N - 1 (N at least ``n``, the scenario's
+    team, and every robot that joined live): NaN and False where a tick has no such robot
+    (before a robot joins)."""
+    n = max(n, 1 + max((r.id for t in truths for r in t.robots), default=-1))
+    poses = np.full((len(truths), n, 3), np.nan)
+    alive = np.zeros((len(truths), n), dtype=bool)
+    for k, truth in enumerate(truths):
+        for r in truth.robots:
+            if r.id >= 0:
+                poses[k, r.id] = (r.x, r.y, r.phi)
+                alive[k, r.id] = r.alive
+    return poses, alive
+
+
+def team_error(recording: Recording, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """E(t) of a recording's team ``poses`` (the robots that joined live too), each tick against
+    the architecture recorded for it."""
     config = recording.config
-    radii = np.array([r.radius for r in sorted(config.robots, key=lambda r: r.id)])
-    poses = recording.poses()
-    team = range(poses.shape[1])  # a robot that joined live is not in the recording's team
+    scenario = {r.id: r.radius for r in config.robots}
+    radius = next(iter(scenario.values()), 0.0)  # a robot that joins has the team's radius
+    radii = np.array([scenario.get(i, radius) for i in range(poses.shape[1])])
+    team = range(poses.shape[1])  # (a relation of a robot no truth has is left out)
     phases = [
         replace(p, relations=tuple(r for r in p.relations if r.robot in team and r.leader in (None, *team)))
         for p in architecture_phases(recording.architectures, config.dt)
@@ -150,11 +169,12 @@ def team_error(recording: Recording) -> NDArray[np.float64]:
 
 def recorded_streams(path: Path) -> Streams:
     recording = read_recording(path)
+    poses, alive = _team_arrays(recording.truths, recording.robot_count)
     return Streams(
         t=np.array([truth.t for truth in recording.truths], dtype=float),
-        poses=recording.poses(),
-        alive=recording.alive(),
-        error=team_error(recording),
+        poses=poses,
+        alive=alive,
+        error=team_error(recording, poses),
     )
 
 
@@ -172,11 +192,11 @@ def from_truth(
     """The result of an in-process run measured without a recording, from its truth stream."""
 
     def streams() -> Streams:
-        poses = truth.poses()
+        poses, alive = _team_arrays(truth.truths, len(radii))
         return Streams(
             t=np.array([t.t_s for t in truth.truths], dtype=float),
             poses=poses,
-            alive=np.array([[r.alive for r in sorted(t.robots, key=lambda r: r.id)] for t in truth.truths], dtype=bool),
+            alive=alive,
             error=reference_errors(phases, poses, np.array(radii), dt),
         )
 

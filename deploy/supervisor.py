@@ -35,7 +35,7 @@ from deploy.deployment import Deployment
 from deploy.hold import HoldControl
 from deploy.hosts import Placement
 from deploy.identities import RunIdentities
-from deploy.live_actions import check_spot
+from deploy.live_actions import check_spot, truth_bodies
 from deploy.liveliness import LivelinessWatch
 from deploy.mesh import PEER_MAX_ROBOTS, MeshPlan, resolve_topology
 from deploy.netns import NetworkNamespaces
@@ -288,36 +288,32 @@ class Supervisor:
         return self.children.agent(robot) is not None
 
     def join_robot(self, action: AddRobot) -> int:
-        """A robot that is not in the scenario joins at this hold (lockstep): the next spare id.
-        One team command at the held tick (``joins``) tells the world to add its body and every
-        agent its radius and relation; its agent process starts with a run configuration that
-        holds it (``run/config``), the world holds until it is up, and the loop sends it the
-        commands so far (as to a restarted agent) before the go.  The free
-        spot is checked against the latest truth the supervisor has (at most two ticks old)."""
+        """A robot that is not in the scenario joins: the next spare id.  One team command
+        (``joins``) tells the world to add its body and every agent its radius and relation;
+        its agent process starts with a run configuration that holds it (``run/config``), and
+        the loop sends it the commands so far (as to a restarted agent) once it is up.  Lockstep:
+        at this hold, the command's tick the held one, and the world holds until the agent is up.
+        Realtime: the command's tick the next one after the latest the world published (the
+        world adds the body at the first tick it begins after the command came in), and the
+        clock goes on while the agent starts.  The free spot is checked against the latest
+        truth the supervisor has (in lockstep that of two ticks before the hold)."""
         holding = self.hold.holding
-        if self.mode != "lockstep":
-            raise SupervisorError(
-                "add_robot: for lockstep and in-process runs (formations.start(..., mode='lockstep'))"
-            )
-        if holding is None:
+        if self.mode == "lockstep" and holding is None:
             raise SupervisorError("add_robot: a robot joins while the world holds: give formations ctl --at T")
         if not self.spares:
             raise SupervisorError(
                 "add_robot: no spare robot id left: start the run with a larger spare_robots "
-                "(formations.start(..., spare_robots=N))"
+                "(formations.start(..., spare_robots=N), formations run --spare-robots N)"
             )
         radius = self.scenario.robots[0].radius
         truth = decode(self._truth, Truth) if self._truth is not None else None
-        bodies = {r.id: (r.id, r.x, r.y, r.radius) for r in self.config.robots}
         alive = {r.id for r in self.config.robots} - set(self.hold.gone)
-        for r in truth.robots if truth is not None else []:
-            bodies[r.id] = (r.id, r.x, r.y, bodies[r.id][3]) if r.id in bodies else (r.id, r.x, r.y, radius)
-            if not r.alive:
-                alive.discard(r.id)
-        check_spot(action, radius, self.config.world.bounds, list(bodies.values()))
+        alive -= {r.id for r in (truth.robots if truth is not None else []) if not r.alive}
+        check_spot(action, radius, self.config.world.bounds, truth_bodies(truth, self.config.robots, radius))
         leader = action.follows if action.follows is not None else max(alive)
         if leader not in alive:
             raise ScenarioError(f"add_robot: no live robot {leader} to follow")
+        tick = holding if holding is not None else self.tick + 1
         robot = self.spares.pop(0)
         relation = Relation(robot=robot, leader=leader, kind="column", d=action.d)
         spec = RobotSpec(id=robot, radius=radius, x=action.x, y=action.y, phi=action.phi)
@@ -330,17 +326,19 @@ class Supervisor:
         self.team_command(
             TeamCommand(
                 seq=self.commands + 1,
-                tick=holding,
-                t_s=round(holding * self.config.dt, 9),
+                tick=tick,
+                t_s=round(tick * self.config.dt, 9),
                 relations=[relation],
                 joins=[spec],
             )
         )
+        action.tick = tick
         name = f"robot/{robot}"
         seen = self.watch.appearances.get(name, 0)
         try:
             self.spawn_agent(robot)
-            self.watch.wait_reappeared(name, seen, START_TIMEOUT_S)
+            if self.mode == "lockstep":  # the world holds until the new agent is up
+                self.watch.wait_reappeared(name, seen, START_TIMEOUT_S)
         except SupervisorError:
             self.hold.gone.append(robot)  # its body stays, at rest; the world waits for no agent
             self.event(f"robot {robot}'s agent did not come up: its body stays at rest", "warning")
