@@ -69,11 +69,14 @@ def run(
     testbed: NetworkNamespaces | None = None,
     announce: Callable[[str], None] | None = None,
     quiet: bool = False,
+    spare_robots: int = 2,
 ) -> Result:
     """Run a scenario to its end and measure it: ``mode`` inprocess (one process,
     deterministic), lockstep or realtime (one OS process per robot, over Zenoh). ``out``: the
     MCAP (default runs/<scenario>-<time>.mcap); ``record=False`` (inprocess only) measures
-    without one. The other options are ``formations run``'s (docs/api.md)."""
+    without one. ``spare_robots``: distributed, how many robots ``formations ctl RUN add`` may add
+    (their identities and access-control rules are made at the start). The other options are
+    ``formations run``'s (docs/api.md)."""
     scenario = _scenario(scenario)
     if mode not in MODES:
         raise ScenarioError(f"mode: one of {', '.join(MODES)}, got {mode!r}")
@@ -116,6 +119,7 @@ def run(
         authority=authority,
         deployment=deployment,
         testbed=testbed,
+        spare_robots=spare_robots,
     )
     assert done.out is not None
     return from_recording(done.out, done.summary)
@@ -136,8 +140,8 @@ def start(
     """A run to drive from this script (deploy/live.py); use it as ``with start(...) as run``.
     Lockstep (and inprocess, deploy/live_inprocess.py) holds before tick 0 until ``run.step``
     or ``run.wait_until``; realtime runs at ``speed`` sim seconds per wall second.
-    ``spare_robots``: lockstep, how many robots ``run.add_robot`` may add (their identities and
-    access-control rules are made at the start)."""
+    ``spare_robots``: lockstep and realtime, how many robots ``run.add_robot`` may add (their
+    identities and access-control rules are made at the start)."""
     scenario = _scenario(scenario)
     if mode == "inprocess":
         return InProcessLiveRun(

@@ -95,7 +95,7 @@ def add_ctl_parser(sub: Any) -> None:
     target = actions.add_parser("target", help="move the team's target from the next tick on")
     target.add_argument("x", type=float)
     target.add_argument("y", type=float)
-    add = actions.add_parser("add", help="a robot that is not in the scenario joins at (X, Y) (lockstep)")
+    add = actions.add_parser("add", help="a robot that is not in the scenario joins at (X, Y) (a spare id of the run)")
     add.add_argument("x", type=float)
     add.add_argument("y", type=float)
     add.add_argument("--heading", type=float, default=0.0, metavar="DEG", help="its heading (default 0 deg)")

@@ -85,6 +85,8 @@ def check_out(path: Path, option: str = "--out") -> None:
 def check_run_options(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.speed) and 0 < args.speed <= 1000):
         raise ScenarioError(f"--speed: must be a number in (0, 1000] (sim seconds per wall second), got {args.speed}")
+    if args.spare_robots < 0:
+        raise ScenarioError(f"--spare-robots: a number of robot ids, 0 or more, got {args.spare_robots}")
     if args.live is not None and not 1 <= args.live <= 65535:
         raise ScenarioError(f"--live: a TCP port is 1-65535, got {args.live}")
     if args.netns is not None and not 0 <= args.netns <= 1:

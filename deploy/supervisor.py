@@ -488,6 +488,7 @@ def run_distributed(
     deployment: Deployment | None = None,
     testbed: NetworkNamespaces | None = None,
     quiet: bool = False,
+    spare_robots: int = 0,
 ) -> RunResult:
     """Run a scenario with one OS process per robot; measure from the recording.
 
@@ -499,6 +500,8 @@ def run_distributed(
     ``secure`` (the default): every process holds a certificate of the run's CA (made for
     the run, or signed by ``authority``), every link is mutual TLS, and the run's access
     control polices every session (docs/security.md).
+    ``spare_robots``: robot ids ``formations ctl RUN add`` may give (identities and access
+    control made at the start).
     """
     out = claim(out or default_out(scenario), suffix_if_taken=out is None)
     with ExitStack() as stack:
@@ -519,6 +522,7 @@ def run_distributed(
             secure=secure,
             authority=authority,
             deployment=deployment,
+            spare_robots=spare_robots,
         )
         try:
             with sigterm_exits():

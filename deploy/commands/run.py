@@ -117,6 +117,14 @@ def add_parser(sub: Any) -> None:
         "(default 8765) for Foxglove, PORT+1 for Lichtblick (foxglove.websocket.v1); "
         "best with --mode realtime",
     )
+    run.add_argument(
+        "--spare-robots",
+        type=int,
+        default=2,
+        metavar="K",
+        help="lockstep, realtime: K robot ids for `formations ctl RUN add` (their certificates "
+        "and access control are made at the start; default 2)",
+    )
     run.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     run.add_argument(
         "--quiet", action="store_true", help="no progress and no info lines on stderr, only warnings and errors"
@@ -196,6 +204,7 @@ def run_command(args: argparse.Namespace) -> int:
             authority=_authority(args),
             deployment=_deployment(args, scenario),
             quiet=args.quiet,
+            spare_robots=args.spare_robots,
         )
     finally:
         if not args.quiet and sys.stderr.isatty():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -97,9 +98,14 @@ def test_ctl_names_a_missing_run(tmp_path: Path) -> None:
 
 @pytest.mark.multiprocess
 def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
+    """A realtime run of the command line (its spare ids by default): ctl switches it, refuses
+    --at, adds a robot; the run is long enough for any ctl start-up (a ctl is a whole Python
+    process: 4 s of wall under load) and is ended by Ctrl-C once the actions are answered."""
     out = tmp_path / "cli.mcap"
-    argv = [*FORMATIONS, "run", "fig6-line", "--mode", "realtime", "--speed", "2", "--duration", "8"]
-    run = subprocess.Popen([*argv, "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    argv = [*FORMATIONS, "run", "fig6-line", "--mode", "realtime", "--speed", "2", "--duration", "3000"]
+    run = subprocess.Popen(
+        [*argv, "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         state = tmp_path / "cli.mcap.run.json"
         for _ in range(600):
@@ -111,17 +117,24 @@ def test_ctl_acts_on_a_run_of_the_command_line(tmp_path: Path) -> None:
         assert done.returncode == 0 and done.stdout.startswith("switch to column: at t = "), done.stderr
         held = _ctl(str(out), "--at", "7", "kill", "0")  # a realtime clock does not hold
         assert held.returncode == 2 and "--at: for lockstep runs" in held.stderr, held.stderr
+        added = _ctl(str(out), "add", "-2.5", "5")
+        assert added.returncode == 0 and added.stdout.startswith("add robot 4 at (-2.5, 5): at t = "), added.stderr
+        assert run.poll() is None, run.communicate()  # every answer came while the run went on
+        run.send_signal(signal.SIGINT)
         stdout, stderr = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
             run.kill()
             run.wait()
-    assert run.returncode in (0, 3), stderr
-    assert [r.formation for r in read_recording(out).architectures][-1] == "column"
+    assert run.returncode == 130 and "interrupted; the recording was finished" in stderr, stderr
+    recording = read_recording(out)
+    assert "column" in [r.formation for r in recording.architectures]
+    joined = next(t for t in recording.truths if len(t.robots) == 5).robots[4]
+    assert (joined.id, joined.x, joined.y) == (4, -2.5, 5.0)
 
 
-def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str]:
-    """A free-running lockstep run of the command line, with a kill and a switch from ctl at
+def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str, str]:
+    """A free-running lockstep run of the command line, with a kill, a switch and an add from ctl at
     stated times (both asked at once, before the run gets there), then one already past."""
     argv = [*FORMATIONS, "run", "fig9-diamond-column", "--mode", "lockstep", "--duration", "120", "--quiet"]
     run = subprocess.Popen([*argv, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -133,7 +146,11 @@ def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str]:
                 break
             time.sleep(0.05)
         assert state.exists(), run.communicate(timeout=60)
-        for action in (["--at", "60", "kill", "0"], ["--at", "80", "switch", "line", "--robots", "1,3,2,0"]):
+        for action in (
+            ["--at", "60", "kill", "0"],
+            ["--at", "80", "switch", "line", "--robots", "1,3,2,0"],
+            ["--at", "40", "add", "-4", "8"],  # a spare id of the command line's run
+        ):
             asks.append(
                 subprocess.Popen(
                     [*FORMATIONS, "ctl", str(out), *action], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -151,16 +168,26 @@ def _free_running_with_ctl_at(out: Path) -> tuple[str, str, str]:
                 process.wait()
     assert run.returncode == 0, (stdout, stderr)
     assert late.returncode == 2 and "t = 0.5 s is past: the run is at t = " in late.stderr, late.stderr
-    return answers[0][0].strip(), answers[1][0].strip(), late.stderr
+    return answers[0][0].strip(), answers[1][0].strip(), answers[2][0].strip(), late.stderr
 
 
 @pytest.mark.multiprocess
 def test_ctl_at_a_stated_time_gives_the_same_truth_in_every_free_running_run(tmp_path: Path) -> None:
     first = _free_running_with_ctl_at(tmp_path / "a.mcap")
     second = _free_running_with_ctl_at(tmp_path / "b.mcap")
-    assert first[:2] == second[:2] == ("kill robot 0: at t = 60 s", "switch to line: at t = 80.05 s")
+    assert (
+        first[:3]
+        == second[:3]
+        == (
+            "kill robot 0: at t = 60 s",
+            "switch to line: at t = 80.05 s",
+            "add robot 4 at (-4, 8): at t = 40 s",
+        )
+    )
     a, b = read_recording(tmp_path / "a.mcap"), read_recording(tmp_path / "b.mcap")
     assert len(a.truths) == 2401 and a.truths == b.truths  # bit for bit
+    assert [len(a.truths[k].robots) for k in (799, 800)] == [4, 5]  # robot 4 from the hold at 40 s on
+    assert a.truths[800].robots[4].v == 0.0 and a.truths[-1].robots[4].alive
     assert a.truths[1199].robots[0].alive and not a.truths[1200].robots[0].alive  # dead from tick 1200 on
     switch = a.architectures[-1]
     assert switch.formation == "line" and switch.t == pytest.approx(80.05)
