@@ -38,6 +38,12 @@ def _joined_run(out: Path, mode: str = "inprocess") -> tuple[int, float]:
         x, y = last.x - 0.8 * math.cos(last.phi), last.y - 0.8 * math.sin(last.phi)
         with pytest.raises(formations.SupervisorError, match="overlaps robot 3"):
             run.add_robot(last.x, last.y)
+        # clear of robot 3 where it is at the hold, not where the latest truth (tick 18) has it:
+        # refused in both modes (the spot is checked against that truth in-process too)
+        assert last.v * 2 * 0.05 > 0.002  # it moves on by more than the overlap
+        close = (last.x - 0.199 * math.cos(last.phi), last.y - 0.199 * math.sin(last.phi))
+        with pytest.raises(formations.SupervisorError, match="overlaps robot 3"):
+            run.add_robot(*close)
         with pytest.raises(formations.SupervisorError, match="outside the arena"):
             run.add_robot(100.0, 0.0)
         robot = run.add_robot(x, y, math.degrees(last.phi))
