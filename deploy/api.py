@@ -24,7 +24,7 @@ from deploy.runner import run_scenario
 from deploy.scenario import Scenario, ScenarioError, load_scenario, paper_scenarios, parse_scenario
 from deploy.supervisor import run_distributed
 
-API_VERSION = "1.1.0"
+API_VERSION = "1.2.0"
 """The version of this API (semantic versioning, docs/api.md), apart from the package's."""
 
 MODES = ("inprocess", "lockstep", "realtime")

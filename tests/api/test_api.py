@@ -28,6 +28,8 @@ def test_the_package_only_re_exports_and_states_its_versions() -> None:
     defined = [n for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef)]
     assert defined == []  # the implementation lives in deploy/
     assert formations.API_VERSION.count(".") == 2 and all(p.isdigit() for p in formations.API_VERSION.split("."))
+    assert f"API version {formations.API_VERSION}," in (ROOT / "README.md").read_text()  # stated there
+    assert f"(`{formations.API_VERSION}` in this release)" in (ROOT / "docs" / "api.md").read_text()
     assert formations.__version__ != "0.0.0"  # installed: the package's own version
     assert set(formations.__all__) <= set(dir(formations))
 
