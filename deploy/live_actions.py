@@ -440,10 +440,10 @@ class Actions:
         self, x: float, y: float, heading_deg: float = 0.0, *, follows: int | None = None, d: float = DEFAULT_GAP_M
     ) -> int:
         """A robot that is not in the scenario joins the team at (x, y) with that heading, before
-        the tick the run holds at, following robot ``follows`` (default: the highest-numbered
-        live one) in a column at gap ``d`` until a switch names it. Returns its robot id (one more
-        than the largest). In-process and lockstep runs (a lockstep run has ``spare_robots``
-        ids to give; a SupervisorError once they are used, and in realtime)."""
+        the tick the run holds at (realtime: on the next tick), following robot ``follows``
+        (default: the highest-numbered live one) in a column at gap ``d`` until a switch names
+        it. Returns its robot id (one more than the largest). A distributed run has
+        ``spare_robots`` ids to give; a SupervisorError once they are used."""
         action = AddRobot(x=x, y=y, phi=math.radians(heading_deg), follows=follows, d=d)
         self._act(action)
         assert action.robot is not None
