@@ -289,14 +289,14 @@ class Recorder:
                     self.keys.topic(self.keys.cmd(spec.id)),
                 )
                 self._trails.setdefault(spec.id, scene.Trail(spec.id, int(TRAIL_S * 2)))
-            if command.joins and command.relations is not None:  # the team, with the robots that join
-                joined = {r.robot: r for r in [*self._relations, *command.relations]}
-                self._relations = sorted(joined.values(), key=lambda r: r.robot)
-                self._write_architecture(t, "custom", self._relations)
-            elif command.relations is not None:
-                self._relations = list(command.relations)
-                self._write_architecture(t, command.formation or "custom", command.relations)
-                self.event(t, f"formation switch to {command.formation}")
+            if command.relations is not None:  # as the agents do: a robot it leaves out keeps its relation
+                merged = {r.robot: r for r in [*self._relations, *command.relations]}
+                self._relations = sorted(merged.values(), key=lambda r: r.robot)
+                self._write_architecture(
+                    t, "custom" if command.joins else command.formation or "custom", self._relations
+                )
+                if not command.joins:
+                    self.event(t, f"formation switch to {command.formation}")
             if command.target is not None:
                 self._target = command.target
                 self._write_arena(t)

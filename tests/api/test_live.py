@@ -139,6 +139,16 @@ def test_an_inprocess_live_switch_and_target_equal_the_same_phases_in_the_file(t
     assert len(a.truths) == scenario.ticks + 1 and a.truths == b.truths
 
 
+def test_a_switch_of_some_robots_leaves_the_others_relations_in_the_recorded_architecture(tmp_path: Path) -> None:
+    with formations.start(_column(3.0), mode="inprocess", out=tmp_path / "live.mcap") as run:
+        run.step(10)
+        run.switch("line", robots=[0, 1, 2])  # robot 3 is not named: it keeps following robot 2
+    column, line = read_recording(tmp_path / "live.mcap").architectures
+    assert line.formation == "line" and [r.id for r in line.robots] == [0, 1, 2, 3]
+    assert [r.relation for r in line.robots[1:3]] == ["line", "line"]
+    assert line.robots[3] == column.robots[3] and column.robots[3].leader == 2
+
+
 @pytest.mark.multiprocess
 def test_an_inprocess_live_kill_equals_the_same_kill_in_a_lockstep_file(tmp_path: Path) -> None:
     scenario = _column()
