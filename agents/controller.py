@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from types import MappingProxyType
 from typing import Literal
 
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 from agents import dynamics as dyn
 from agents.formations import desired_position
 from agents.params import Params
-from agents.sensing import SensorModel, predicted_disc_readings
+from agents.sensing import SensorModel, explained, in_view, predicted_hits
 from protocol.messages import Relation
 
 FloatArray = NDArray[np.float64]
@@ -44,7 +45,7 @@ class Observation:
     phi: float
     v: float
     radius: float
-    ir_m: FloatArray
+    ir_m: FloatArray | Sequence[float]
     target: tuple[float, float] | None
     leader: LeaderState | None
 
@@ -152,14 +153,13 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
     return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 
 
-def leader_mask(obs: Observation, sensors: SensorModel, p: Params) -> NDArray[np.bool_]:
-    """Correction C1: sensors whose return the leader's body explains."""
+def leader_mask(obs: Observation, sensors: SensorModel, p: Params, sensed: Sequence[int]) -> set[int]:
+    """Correction C1: the sensors of ``sensed`` whose return the leader's body explains."""
     j = obs.leader
     if j is None:
-        return np.zeros(len(sensors.zeta), dtype=bool)
-    predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets, j.x, j.y, j.radius)
-    result: NDArray[np.bool_] = np.abs(obs.ir_m - predicted) <= p.mask_tolerance
-    return result
+        return set()
+    predicted = predicted_hits(obs.x, obs.y, obs.phi, obs.radius, sensors, sensed, j.x, j.y, j.radius)
+    return explained(obs.ir_m, sensed, predicted, p.mask_tolerance)
 
 
 Followers = Mapping[int, Sequence[tuple[Relation, float]]]
@@ -180,9 +180,21 @@ def followers_by_leader(
     return {leader: tuple(mates) for leader, mates in grouped.items()}
 
 
-def teammate_places(obs: Observation, relation: Relation, followers: Followers) -> list[tuple[float, float, float]]:
+@lru_cache(maxsize=4096)
+def follower_place_in_view(sensors: SensorModel, mate: Relation, radius: float, radius_i: float) -> bool:
+    """Whether the ring can see the desired place of ``mate`` (radius R), a follower of this robot
+    (radius R_i), at all. That place is fixed in this robot's frame (``desired_position`` from
+    the pose (0, 0, 0)): worked out once per follower, not per tick (a column follower's place
+    lies behind a forward ring)."""
+    return in_view(sensors, *desired_position(mate, 0.0, 0.0, 0.0, radius, radius_i), radius)
+
+
+def teammate_places(
+    obs: Observation, relation: Relation, followers: Followers, sensors: SensorModel | None = None
+) -> list[tuple[float, float, float]]:
     """(x, y, R) of the desired places this robot can place: those of the team-mates that
-    share its leader (from the leader's pose) and of its own followers (from its own pose)."""
+    share its leader (from the leader's pose) and of its own followers (from its own pose);
+    with ``sensors``, of its own followers only those the ring can see."""
     j = obs.leader
     places = []
     if j is not None and relation.leader is not None:
@@ -190,7 +202,8 @@ def teammate_places(obs: Observation, relation: Relation, followers: Followers) 
             if mate.robot != relation.robot:
                 places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
     for mate, radius in followers.get(relation.robot, ()):
-        places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
+        if sensors is None or follower_place_in_view(sensors, mate, radius, obs.radius):
+            places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
     return places
 
 
@@ -200,25 +213,30 @@ def teammate_mask(
     followers: Followers,
     sensors: SensorModel,
     p: Params,
-) -> NDArray[np.bool_]:
-    """Correction C8: sensors whose return a team-mate at its desired place explains, where
-    that place is clear of the straight path to this follower's own place p_i* (section 6).
+    sensed: Sequence[int],
+) -> set[int]:
+    """Correction C8: the sensors of ``sensed`` whose return a team-mate at its desired place
+    explains, where that place is clear of the straight path to this follower's own place p_i*
+    (section 6).
 
     Such a return is a team-mate in formation beside the path, not an obstruction of it:
     it keeps its force-let (eq. 11) but does not put the follower in the obstacle regime
     (eqs. 15-16), whose speed d_min / T_2c,obs would otherwise hold it at about v_j,
     short of its place, while the team-mates sit at 0.4 m.
     """
-    cleared = np.zeros(len(sensors.zeta), dtype=bool)
+    cleared: set[int] = set()
     j = obs.leader
     if j is None:
         return cleared
-    px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
-    for x_k, y_k, r_k in teammate_places(obs, relation, followers):
+    for x_k, y_k, r_k in teammate_places(obs, relation, followers, sensors):
+        predicted = predicted_hits(obs.x, obs.y, obs.phi, obs.radius, sensors, sensed, x_k, y_k, r_k)
+        here = explained(obs.ir_m, sensed, predicted, p.place_tolerance)
+        if not here:
+            continue  # no return of this place (mostly: the place out of the ring's view)
+        px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
         if dyn.segment_distance(x_k, y_k, obs.x, obs.y, px, py) < obs.radius + r_k:
             continue  # the team-mate's place is in the way
-        predicted = predicted_disc_readings(obs.x, obs.y, obs.phi, obs.radius, sensors.offsets, x_k, y_k, r_k)
-        cleared |= np.abs(obs.ir_m - predicted) <= p.place_tolerance
+        cleared |= here
     return cleared
 
 
@@ -237,11 +255,12 @@ def decide(
     """
     sensed = [s for s, d in enumerate(obs.ir_m) if d < sensors.range_m]
     masked = 0
+    near = dyn.unmasked_gap(obs.v, p.safety_gap, p.c_v)
     if sensed and p.c1_leader_masking and relation.kind in ("column", "oblique") and obs.leader is not None:
-        leader_returns = leader_mask(obs, sensors, p)
+        leader_returns = leader_mask(obs, sensors, p, sensed)
         if p.c10_safety_gap:  # C10: a leader within g_safe plus the stopping distance is an obstruction
-            leader_returns &= obs.ir_m >= dyn.unmasked_gap(obs.v, p.safety_gap, p.c_v)
-        kept = [s for s in sensed if not leader_returns[s]]
+            leader_returns = {s for s in leader_returns if obs.ir_m[s] >= near}
+        kept = [s for s in sensed if s not in leader_returns]
         masked, sensed = len(sensed) - len(kept), kept
 
     regime: Literal["leader", "formation", "obstacle"]
@@ -258,25 +277,27 @@ def decide(
     d_min = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
     cleared = (
-        teammate_mask(obs, relation, followers, sensors, p)
+        teammate_mask(obs, relation, followers, sensors, p, sensed)
         if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
         else None
     )
-    near = dyn.unmasked_gap(obs.v, p.safety_gap, p.c_v)
+    phi, beta_1 = obs.phi, p.beta_1  # read once: the loop runs once per sensor with a return
     for s in sensed:
-        d_s, zeta_s = float(obs.ir_m[s]), float(sensors.zeta[s])
-        lambda_s = dyn.obstacle_strength(d_s, p.beta_1, p.beta2)
+        d_s, zeta_s = float(obs.ir_m[s]), sensors.zeta_s[s]
+        psi_s = phi + zeta_s
+        lambda_s = dyn.obstacle_strength(d_s, beta_1, p.beta2)
         sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
-        f_obstacles += dyn.forcelet(obs.phi, obs.phi + zeta_s, lambda_s, sigma_s)
-        forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
-        if cleared is not None and cleared[s] and not (p.c10_safety_gap and d_s < near):
+        f_obstacles += dyn.forcelet(phi, psi_s, lambda_s, sigma_s)
+        forcelets.append((psi_s, lambda_s, sigma_s))
+        if cleared is not None and s in cleared and not (p.c10_safety_gap and d_s < near):
             continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = (
             obstructed
             or dyn.in_obstacle_regime(zeta_s, sigma_s)
-            or (yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
+            or (yielding and dyn.direction_obstructed(drive.direction, psi_s, sigma_s))
         )
-        d_min = min(d_min, d_s)
+        if d_s < d_min:
+            d_min = d_s
 
     phi_dot = f_obstacles + drive.rate
     noise = 0.0 if drive.holds_heading else dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt

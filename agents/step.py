@@ -329,9 +329,7 @@ def agent_step(
             age = tick - message.tick
             leader = leader_state(message, age, p)
     state, event = policy_event(state, effective, p)
-    obs = Observation(
-        sense.x, sense.y, sense.phi, state.v, p.radius, np.asarray(sense.ir_m, dtype=float), sense.target, leader
-    )
+    obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius, sense.ir_m, sense.target, leader)
     xi_heading, xi_velocity = rng.standard_normal(2)
     decision = decide(
         obs,
