@@ -281,20 +281,22 @@ def decide(
         if sensed and p.c8_teammate_places and relation.kind in ("column", "oblique")
         else None
     )
-    phi, beta_1 = obs.phi, p.beta_1  # read once: the loop runs once per sensor with a return
+    # read once: the loop runs once per sensor with a return
+    phi, radius, beta_1, beta_2, delta_zeta = obs.phi, obs.radius, p.beta_1, p.beta2, sensors.sector_width
+    c10, psi_formation = p.c10_safety_gap, drive.direction
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), sensors.zeta_s[s]
         psi_s = phi + zeta_s
-        lambda_s = dyn.obstacle_strength(d_s, beta_1, p.beta2)
-        sigma_s = dyn.obstacle_range(d_s, sensors.sector_width, obs.radius)
+        lambda_s = dyn.obstacle_strength(d_s, beta_1, beta_2)
+        sigma_s = dyn.obstacle_range(d_s, delta_zeta, radius)
         f_obstacles += dyn.forcelet(phi, psi_s, lambda_s, sigma_s)
         forcelets.append((psi_s, lambda_s, sigma_s))
-        if cleared is not None and s in cleared and not (p.c10_safety_gap and d_s < near):
+        if cleared is not None and s in cleared and not (c10 and d_s < near):
             continue  # C8: a team-mate in formation beside the path, a force-let only
         obstructed = (
             obstructed
             or dyn.in_obstacle_regime(zeta_s, sigma_s)
-            or (yielding and dyn.direction_obstructed(drive.direction, psi_s, sigma_s))
+            or (yielding and dyn.direction_obstructed(psi_formation, psi_s, sigma_s))
         )
         if d_s < d_min:
             d_min = d_s
