@@ -12,7 +12,8 @@ subscriptions; and the whole run's ticks/s.  Then the world's step (sensors, mot
 collisions) for up to world-max robots.  Every figure is the
 median over the repeats (run in turn, so machine noise spreads over all of them) with the
 range.  The claim holds if the agent's median cost at the largest N with 500 obstacles is
-within 1.2 times its cost at N = 2 with none: the script prints that ratio and the verdict,
+within 1.2 times its cost at N = 2 with none: the script prints that ratio and the verdict
+(and the same ratio of the fastest repeats, the ones the machine's other jobs disturbed least),
 and splits it into the team's share (largest N against N = 2, the same obstacles) and the
 obstacles' share (500 obstacles against none, N = 2).
 
@@ -321,6 +322,12 @@ def cost(rows: Sequence[Row], n: int, obstacles: int) -> float:
     return next(r.median_us.median for r in rows if r.n == n and r.obstacles == obstacles)
 
 
+def fastest(rows: Sequence[Row], n: int, obstacles: int) -> float:
+    """The agent's median compute per tick (us) at (n, obstacles) in its fastest repeat: the one the
+    machine's other jobs disturbed least (the work is the same in every repeat)."""
+    return next(r.median_us.low for r in rows if r.n == n and r.obstacles == obstacles)
+
+
 def flatness(rows: Sequence[Row]) -> tuple[float, int, int]:
     """(the claim's ratio: cost at the largest N with the most obstacles / cost at N = 2 with none,
     that N, those obstacles)."""
@@ -394,6 +401,8 @@ def render(rows: Sequence[Row], world: Sequence[tuple[int, int, Figure]]) -> str
         f"flatness (the claim): agent cost at N = {n} with {obstacles} obstacles / at N = 2 with none = "
         f"{cost(rows, n, obstacles):.1f} / {cost(rows, 2, 0):.1f} us = {ratio:.3f}",
         f"verdict: the claim (within {LIMIT}x) {verdict}",
+        f"the same, fastest repeat against fastest repeat: {fastest(rows, n, obstacles):.1f} / "
+        f"{fastest(rows, 2, 0):.1f} us = {fastest(rows, n, obstacles) / fastest(rows, 2, 0):.3f}",
         f"the team's share: cost at N = {n} / at N = 2, same obstacles: {shares}",
         f"the team's share from N = 4 (robot {ROBOT} has a follower to place, C8, from N = 3): "
         f"cost at N = {n} / at N = 4, same obstacles: {shares_4}",
