@@ -191,4 +191,5 @@ def test_ctl_at_a_stated_time_gives_the_same_truth_in_every_free_running_run(tmp
     assert a.truths[1199].robots[0].alive and not a.truths[1200].robots[0].alive  # dead from tick 1200 on
     switch = a.architectures[-1]
     assert switch.formation == "line" and switch.t == pytest.approx(80.05)
-    assert {r.id: r.leader for r in switch.robots} == {1: None, 3: 1, 2: 3, 0: 2}
+    # the switch names robots 1, 3, 2, 0: robot 4, added at 40 s behind robot 3, keeps its relation
+    assert {r.id: r.leader for r in switch.robots} == {1: None, 3: 1, 2: 3, 0: 2, 4: 3}
