@@ -19,20 +19,22 @@ from agents import dynamics as dyn
 from agents.formations import desired_position
 from agents.params import Params
 from agents.sensing import SensorModel, predicted_disc_readings
-from protocol.messages import Relation
+from protocol.messages import Place, Relation
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class LeaderState:
-    """What a follower knows of its leader: pose, path velocity and body radius."""
+    """What a follower knows of its leader: pose, path velocity, body radius and (C12) the
+    leader's own place in formation (None: its pose)."""
 
     x: float
     y: float
     phi: float
     v: float
     radius: float
+    place: Place | None = None
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,8 @@ class Decision:
     """(strength, direction) of each -strength * sin(phi - direction) term of the formation field."""
     forcelets: tuple[tuple[float, float, float], ...] = ()
     """(psi_s, lambda_s, sigma_s) of each force-let (eq. 11) acting this tick."""
+    place: Place | None = None
+    """C12: this robot's place in formation one tick on, for its next State (None: its pose)."""
 
 
 @dataclass(frozen=True)
@@ -99,8 +103,46 @@ def target_drive(obs: Observation, p: Params) -> FormationDrive:
     )
 
 
-def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Params) -> FormationDrive:
-    """Line (eqs. 1-5, 18), column (eqs. 6, 17) or oblique (eqs. 7-9, 17) toward leader j."""
+def relayed_place(relation: Relation, j: LeaderState, radius: float, dt: float) -> Place:
+    """C12: this follower's place p_i* laid out from its leader's place (its pose when the
+    leader sends none: the team leader), with the place's heading and speed, advanced one
+    tick dt (it goes out with the next State)."""
+    leader_place = j.place or Place(x=j.x, y=j.y, phi=j.phi, v=j.v)
+    x, y = desired_position(relation, leader_place.x, leader_place.y, leader_place.phi, radius, j.radius)
+    step = leader_place.v * dt
+    return Place(
+        x=x + step * math.cos(leader_place.phi),
+        y=y + step * math.sin(leader_place.phi),
+        phi=leader_place.phi,
+        v=leader_place.v,
+    )
+
+
+def homing_drive(obs: Observation, goal: Place, gain: float, p: Params) -> FormationDrive:
+    """C12: head straight for the relayed place (-k sin(phi - psi_place), eq. 6's form) at
+    eq. 17's gap-keeping speed with the place in the leader's stead."""
+    direction = dyn.bearing(obs.x, obs.y, goal.x, goal.y)
+    e = math.hypot(goal.x - obs.x, goal.y - obs.y)
+    speed = dyn.homing_speed(goal.v, e, p.t2c)
+    return FormationDrive(
+        dyn.column_rate(obs.phi, direction, gain), direction, dyn.clamp(speed, p.v_min, p.v_max), ((gain, direction),)
+    )
+
+
+def homing(obs: Observation, relation: Relation, j: LeaderState) -> bool:
+    """Farther than D = d + R_i + R_j from the place p_i* laid out from the leader's pose:
+    the homing regime of C9 (lines) and C12."""
+    px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+    return math.hypot(px - obs.x, py - obs.y) > relation.d + obs.radius + j.radius
+
+
+def follower_drive(
+    obs: Observation, relation: Relation, j: LeaderState, p: Params, goal: Place | None = None
+) -> FormationDrive:
+    """Line (eqs. 1-5, 18), column (eqs. 6, 17) or oblique (eqs. 7-9, 17) toward leader j.
+
+    ``goal``: the place relayed down the chain (C12), homed on while far from the place.
+    """
     if relation.kind == "line":
         psi_ij = dyn.bearing(obs.x, obs.y, j.x, j.y)
         d_ij = dyn.gap(obs.x, obs.y, j.x, j.y, obs.radius, j.radius)
@@ -118,15 +160,18 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
         attractors: tuple[tuple[float, float], ...] = ((p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
-        if p.c9_line_homing:
-            px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+        if p.c9_line_homing and homing(obs, relation, j):
             centre = relation.d + obs.radius + j.radius
-            if math.hypot(px - obs.x, py - obs.y) > centre:
-                direction = dyn.bearing(obs.x, obs.y, px, py)
-                if p.c11_pass_behind and dyn.segment_distance(j.x, j.y, obs.x, obs.y, px, py) < obs.radius + j.radius:
-                    direction = dyn.bearing(obs.x, obs.y, *dyn.behind_point(j.x, j.y, j.phi, centre))
-                rate = dyn.column_rate(obs.phi, direction, p.k_line)
-                attractors = ((p.k_line, direction),)
+            if goal is not None:  # C12: the place relayed down the chain
+                px, py = goal.x, goal.y
+                speed = homing_drive(obs, goal, p.k_line, p).speed
+            else:
+                px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
+            direction = dyn.bearing(obs.x, obs.y, px, py)
+            if p.c11_pass_behind and dyn.segment_distance(j.x, j.y, obs.x, obs.y, px, py) < obs.radius + j.radius:
+                direction = dyn.bearing(obs.x, obs.y, *dyn.behind_point(j.x, j.y, j.phi, centre))
+            rate = dyn.column_rate(obs.phi, direction, p.k_line)
+            attractors = ((p.k_line, direction),)
     else:
         if relation.kind == "oblique":
             tx, ty = dyn.virtual_leader_position(j.x, j.y, j.phi, relation.d, relation.theta, obs.radius, j.radius)
@@ -138,6 +183,8 @@ def follower_drive(obs: Observation, relation: Relation, j: LeaderState, p: Para
             lead = dyn.along_track_lag(obs.x, obs.y, tx, ty, j.phi)
             if lead < p.give_way_fraction * (d_desired + obs.radius + j.radius):
                 return FormationDrive(dyn.column_rate(obs.phi, j.phi, gain), j.phi, 0.0, ((gain, j.phi),))
+        if goal is not None and homing(obs, relation, j):
+            return homing_drive(obs, goal, gain, p)
         if relation.kind == "oblique":
             direction = dyn.virtual_leader_direction(
                 obs.x, obs.y, j.x, j.y, j.phi, relation.d, relation.theta, obs.radius, j.radius
@@ -245,17 +292,20 @@ def decide(
         masked, sensed = len(sensed) - len(kept), kept
 
     regime: Literal["leader", "formation", "obstacle"]
+    place: Place | None = None
     if relation.leader is None:
         drive, regime = target_drive(obs, p), "leader"
     elif obs.leader is None or relation.kind is None:  # nothing known of the leader, or told
         drive, regime = FormationDrive(0.0, obs.phi, 0.0), "formation"  # to stop: hold still
     else:
-        drive, regime = follower_drive(obs, relation, obs.leader, p), "formation"
+        place = relayed_place(relation, obs.leader, obs.radius, p.dt) if p.c12_relayed_places else None
+        drive, regime = follower_drive(obs, relation, obs.leader, p, place), "formation"
 
     f_obstacles = 0.0
     forcelets = []
     obstructed = False
     d_min = math.inf
+    d_near = math.inf
     yielding = p.c6_yielding and relation.kind in ("column", "oblique")
     cleared = (
         teammate_mask(obs, relation, followers, sensors, p)
@@ -271,12 +321,13 @@ def decide(
         forcelets.append((obs.phi + zeta_s, lambda_s, sigma_s))
         if cleared is not None and cleared[s] and not (p.c10_safety_gap and d_s < near):
             continue  # C8: a team-mate in formation beside the path, a force-let only
-        obstructed = (
-            obstructed
-            or dyn.in_obstacle_regime(zeta_s, sigma_s)
-            or (yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s))
+        ahead = dyn.in_obstacle_regime(zeta_s, sigma_s) or (
+            yielding and dyn.direction_obstructed(drive.direction, obs.phi + zeta_s, sigma_s)
         )
-        d_min = min(d_min, d_s)
+        obstructed = obstructed or ahead
+        if ahead or not p.c13_time_to_contact_ahead:  # C13: only what lies ahead sets d_min (eq. 16)
+            d_min = min(d_min, d_s)
+        d_near = min(d_near, d_s)
 
     phi_dot = f_obstacles + drive.rate
     noise = 0.0 if drive.holds_heading else dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
@@ -286,12 +337,12 @@ def decide(
     if obstructed:
         v_obs = dyn.obstacle_speed(d_min, p.t2c_obs)
         if p.c10_safety_gap:
-            v_obs *= dyn.safety_ramp(d_min, p.stop_gap, p.safety_gap)
+            v_obs *= dyn.safety_ramp(d_near, p.stop_gap, p.safety_gap)
         v_d = min(drive.speed, v_obs) if p.c2_obstacle_speed_cap else v_obs
         regime = "obstacle"
     v_next = obs.v + p.dt * dyn.velocity_rate(obs.v, v_d, p.c_v)
     v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
     return Decision(
-        omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets)
+        omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets), place
     )

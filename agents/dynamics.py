@@ -287,6 +287,12 @@ def line_speed(v_j: float, lag: float, t2c_line: float, along_track: bool = True
     return v_j + lag / t2c_line if along_track else v_j
 
 
+def homing_speed(v_place: float, e_place: float, t2c: float) -> float:
+    """v_d for a follower homing on its place (C12): v_place + e / T_2c, eq. 17's gap keeping
+    with the place, e metres away and moving at v_place, in the leader's stead."""
+    return v_place + e_place / t2c
+
+
 def clamp(value: float, low: float, high: float) -> float:
     return low if value < low else high if value > high else value
 

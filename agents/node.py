@@ -189,7 +189,14 @@ class AgentNode:
             self.keys.state(self.id),
             encode(
                 State(
-                    tick=sense.tick, t_s=sense.t_s, robot=self.id, x=sense.x, y=sense.y, phi=sense.phi, v=self.state.v
+                    tick=sense.tick,
+                    t_s=sense.t_s,
+                    robot=self.id,
+                    x=sense.x,
+                    y=sense.y,
+                    phi=sense.phi,
+                    v=self.state.v,
+                    place=self.state.place,
                 )
             ),
         )

@@ -33,7 +33,7 @@ from agents.params import Params
 from agents.sensing import SensorModel, sensor_model
 from protocol.faults import FaultRule, LinkStats, schedule_for
 from protocol.link import LeaderLink, fresh, silence
-from protocol.messages import Cmd, Relation, RunConfig, Sense, State, TeamCommand
+from protocol.messages import Cmd, Place, Relation, RunConfig, Sense, State, TeamCommand
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,8 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     leader_losses: int = 0
     command_seq: int = 0
     """The seq of the last team command applied (0: the run's initial formation)."""
+    place: Place | None = None
+    """This robot's place in formation for its next State (C12; None: its pose)."""
 
 
 @dataclass(frozen=True)
@@ -259,12 +261,15 @@ def _watch_silence(state: AgentState, leader: int, message: State | None, tick: 
 
 def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
     """What is known of the leader; with compensation, extrapolated over the message's age."""
-    x, y = message.x, message.y
+    x, y, place = message.x, message.y, message.place
     if p.params.compensate_latency and age_ticks > 0:
         horizon = age_ticks * p.dt
         x += message.v * math.cos(message.phi) * horizon
         y += message.v * math.sin(message.phi) * horizon
-    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot])
+        if place is not None:
+            step = place.v * horizon
+            place = replace(place, x=place.x + step * math.cos(place.phi), y=place.y + step * math.sin(place.phi))
+    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot], place)
 
 
 def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tuple[AgentState, str | None]:
@@ -343,5 +348,5 @@ def agent_step(
         state.followers,
     )
     diag = StepDiag(decision, effective, state.v, age, event)
-    state = replace(state, v=decision.v_next)
+    state = replace(state, v=decision.v_next, place=decision.place)
     return state, Cmd(tick=tick, robot=p.robot, v=decision.v_next, omega=decision.omega), diag

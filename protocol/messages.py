@@ -65,8 +65,24 @@ class Sense(Message, frozen=True, kw_only=True, tag="sense"):
 # --- robot -> followers / world ----------------------------------------------
 
 
+class Place(msgspec.Struct, frozen=True, kw_only=True):
+    """Where a robot would stand in formation (correction C12, docs/dynamics.md): its
+    desired place laid out from its leader's place, the place's heading (the team
+    leader's, passed down the chain) and the speed it moves at (the team leader's)."""
+
+    x: Finite
+    y: Finite
+    phi: Finite
+    v: Finite
+
+
 class State(Message, frozen=True, kw_only=True, tag="state"):
-    """``robot/<id>/state``: what a leader tells its followers (eqs. 17-18 need v_j)."""
+    """``robot/<id>/state``: what a leader tells its followers (eqs. 17-18 need v_j).
+
+    ``place``: this robot's place in formation (C12), for its followers to lay out
+    theirs from; None when its place is its pose (the team leader, C12 off, or a
+    robot that knows nothing of its leader).
+    """
 
     tick: Tick
     t_s: NonNegative
@@ -75,6 +91,7 @@ class State(Message, frozen=True, kw_only=True, tag="state"):
     y: Finite
     phi: Finite
     v: Finite
+    place: Place | None = None
 
 
 class Cmd(Message, frozen=True, kw_only=True, tag="cmd"):

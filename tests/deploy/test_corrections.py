@@ -1,4 +1,4 @@
-"""Corrections C1-C11 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C13 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -15,7 +15,7 @@ import pytest
 from agents.controller import LeaderState, Observation, SensorModel, decide, followers_by_leader
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
-from protocol.messages import Relation, SensorSpec
+from protocol.messages import Place, Relation, SensorSpec
 from tests.conftest import run_case
 
 
@@ -122,9 +122,10 @@ def test_c7_give_way_lets_fig9_switch_to_column() -> None:
 @pytest.mark.parametrize("name", ["c8-diamond-tight", "c8-star-a-tight"])
 def test_c8_teammate_places(name: str) -> None:
     # robot 3 passes between robots 1 and 2 to its place; their bodies hold it in the
-    # obstacle regime at about v_j, short of its place, unless C8 clears them
+    # obstacle regime at about v_j, short of its place, unless C8 clears them (or C13, which
+    # takes eq. 16's d_min from what lies ahead only: it is off here too)
     literal = run_case(name, paper_literal=True)
-    without = run_case(name, c8_teammate_places=False)
+    without = run_case(name, c8_teammate_places=False, c13_time_to_contact_ahead=False)
     for run in (literal, without):
         assert not run.phase()["on_time"], run.phase()
     assert without.phase()["final_error_m"] > 0.05  # robot 3 short of its place
@@ -152,7 +153,9 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     ir = np.minimum(ir, sensors.range_m)
     obs = Observation(x=x, y=0.0, phi=phi, v=0.2, radius=0.1, ir_m=ir, target=None, leader=leader)
     followers = followers_by_leader((r for r, _ in team), {r.robot: radius for r, radius in team})
-    without = decide(obs, relation, sensors, p.with_overrides({"c8_teammate_places": False}), 0.0, 0.0, followers)
+    # C13 off too: it takes eq. 16's d_min from the returns ahead of the heading only
+    off = p.with_overrides({"c8_teammate_places": False, "c13_time_to_contact_ahead": False})
+    without = decide(obs, relation, sensors, off, 0.0, 0.0, followers)
     corrected = decide(obs, relation, sensors, p, 0.0, 0.0, followers)
     assert without.regime == "obstacle" and without.v_d < 0.21  # d_min / T_2c,obs: about v_j
     # formation speed v_j + 0.14 / T_2c (eq. 17 with C5): it closes on its place
@@ -193,7 +196,10 @@ def test_paper_literal_fails_every_paper_scenario_somewhere() -> None:
 
 
 def test_c10_safety_gap() -> None:
-    without = run_case("c10-star-b-contact", c10_safety_gap=False)
+    # C12 (robot 2 homes on its relayed place) or C13 alone also keep this pair apart
+    without = run_case(
+        "c10-star-b-contact", c10_safety_gap=False, c12_relayed_places=False, c13_time_to_contact_ahead=False
+    )
     assert without.summary["collisions"] > 0  # robot 2 touches its leader, robot 3
     assert without.summary["min_separation_m"] == 0.0
     corrected = run_case("c10-star-b-contact")
@@ -203,7 +209,8 @@ def test_c10_safety_gap() -> None:
 
 
 def test_c11_pass_behind() -> None:
-    without = run_case("c11-line-lock", c11_pass_behind=False)
+    # C12 (robot 4 homes on the place relayed from robot 3's place) also avoids this lock
+    without = run_case("c11-line-lock", c11_pass_behind=False, c12_relayed_places=False)
     assert not without.phase()["converged"], without.phase()
     assert without.phase()["final_error_m"] > 5.0  # robots 3 and 4 drive off locked side by side
     corrected = run_case("c11-line-lock")
@@ -220,8 +227,10 @@ def test_c11_heads_behind_a_leader_across_the_path() -> None:
     obs = Observation(
         x=0.0, y=-1.3, phi=math.pi / 2, v=0.2, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader
     )
-    without = decide(obs, relation, sensors, Params().with_overrides({"c11_pass_behind": False}), 0.0, 0.0)
-    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    # C12 off: its goal, the place one tick on, would lie 0.01 m ahead of (0, 0.7)
+    p = Params().with_overrides({"c12_relayed_places": False})
+    without = decide(obs, relation, sensors, p.with_overrides({"c11_pass_behind": False}), 0.0, 0.0)
+    corrected = decide(obs, relation, sensors, p, 0.0, 0.0)
     assert math.isclose(without.attractors[0][1], math.pi / 2)  # C9: straight at the place (0, 0.7)
     # C11: the point D behind the leader, (-0.7, 0)
     assert math.isclose(corrected.attractors[0][1], math.atan2(1.3, -0.7))
@@ -230,3 +239,43 @@ def test_c11_heads_behind_a_leader_across_the_path() -> None:
     a = decide(behind, relation, sensors, Params(), 0.0, 0.0)
     b = decide(behind, relation, sensors, Params().with_overrides({"c11_pass_behind": False}), 0.0, 0.0)
     assert a.attractors == b.attractors
+
+
+def test_c12_c13_column_scattered() -> None:
+    # a column of 15 from scattered poses: every follower has to home on its place at once,
+    # and robots crossing one another must not stop for a team-mate beside them
+    corrected = run_case("c12-column-scattered")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    for correction in ("c12_relayed_places", "c13_time_to_contact_ahead"):
+        without = run_case("c12-column-scattered", **{correction: False})
+        assert not without.phase()["converged"], (correction, without.phase())
+        assert without.phase()["final_error_m"] > 0.5, correction  # robots metres off their places
+
+
+def _column_follower(x: float, y: float, place: Place | None) -> tuple[Observation, Relation]:
+    leader = LeaderState(x=0.0, y=0.0, phi=math.pi / 2, v=0.2, radius=0.1, place=place)
+    obs = Observation(x=x, y=y, phi=0.0, v=0.2, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader)
+    return obs, Relation(robot=2, leader=1, kind="column", d=0.5)
+
+
+def test_c12_homes_on_the_place_relayed_from_the_leaders_place() -> None:
+    sensors = _sensors()
+    # the leader (at the origin, heading +y) is itself 3 m from its place (3, 0), heading +x
+    # at 0.2 m/s: this follower's place lies D = 0.7 m behind that, at (2.3, 0)
+    place = Place(x=3.0, y=0.0, phi=0.0, v=0.2)
+    obs, relation = _column_follower(1.0, -2.0, place)
+    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    without = decide(obs, relation, sensors, Params().with_overrides({"c12_relayed_places": False}), 0.0, 0.0)
+    assert math.isclose(without.attractors[0][1], math.atan2(2.0, -1.0))  # eq. 6: at the leader
+    # C12: at (2.3, 0) one tick on at the place's speed, the place it relays in its next State
+    x_place = 2.3 + 0.2 * Params().dt
+    assert math.isclose(corrected.attractors[0][1], math.atan2(2.0, x_place - 1.0))
+    assert corrected.place is not None and without.place is None
+    assert math.isclose(corrected.place.x, x_place) and math.isclose(corrected.place.y, 0.0, abs_tol=1e-12)
+    assert math.isclose(corrected.v_d, Params().v_max)  # v_place + e / T_2c, clamped
+    # within D of its place behind the leader's pose (0, -0.7), the paper's dynamics act unchanged
+    near, _ = _column_follower(0.1, -1.0, place)
+    a = decide(near, relation, sensors, Params(), 0.0, 0.0)
+    b = decide(near, relation, sensors, Params().with_overrides({"c12_relayed_places": False}), 0.0, 0.0)
+    assert (a.attractors, a.v_d, a.omega) == (b.attractors, b.v_d, b.omega)
