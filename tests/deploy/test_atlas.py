@@ -15,11 +15,8 @@ from deploy.scenario import parse_scenario
 
 # the CI atlas: three cases per family, teams of 3-6, obstacles covering 1 % of the field
 CI_ATLAS = make_atlas(FAMILIES, 3, atlas_seed=1, density=0.01, max_team=6)
-KNOWN_FAILURES = {
-    "atlas-free-001": "star-a, 6 robots from a random start: robot 1 starts on robot 2's side "
-    "and never crosses the column 0-3-4-5 (held in the obstacle regime beside "
-    "robot 3); robot 2 is blocked behind it",
-}
+KNOWN_FAILURES: dict[str, str] = {}
+"""Cases of the CI atlas known to fail, by name, with the reason: each is a strict xfail."""
 
 
 def test_a_case_is_drawn_from_its_seed_alone() -> None:
