@@ -279,3 +279,17 @@ def test_c12_homes_on_the_place_relayed_from_the_leaders_place() -> None:
     a = decide(near, relation, sensors, Params(), 0.0, 0.0)
     b = decide(near, relation, sensors, Params().with_overrides({"c12_relayed_places": False}), 0.0, 0.0)
     assert (a.attractors, a.v_d, a.omega) == (b.attractors, b.v_d, b.omega)
+
+
+def test_c12_place_is_extrapolated_with_the_pose_under_compensation() -> None:
+    from agents.step import AgentParams, leader_state
+    from protocol.messages import State
+
+    place = Place(x=1.0, y=2.0, phi=math.pi / 2, v=0.2)
+    message = State(tick=10, t_s=0.5, robot=0, x=0.0, y=0.0, phi=0.0, v=0.1, place=place)
+    for compensate, shift in ((False, 0.0), (True, 0.2 * 4 * 0.05)):
+        p = AgentParams(1, {0: 0.1, 1: 0.1}, _sensors(), Params(compensate_latency=compensate), 0.05, 1, ())
+        seen = leader_state(message, 4, p)  # four ticks old
+        assert seen.place is not None
+        assert math.isclose(seen.place.x, 1.0, abs_tol=1e-12) and math.isclose(seen.place.y, 2.0 + shift)
+        assert math.isclose(seen.x, 0.1 * 4 * 0.05 if compensate else 0.0)
