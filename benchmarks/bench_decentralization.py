@@ -210,9 +210,9 @@ def _figures(meter: Meter) -> np.ndarray:
     return np.array(meter.ticks[WARM_UP:], dtype=float)
 
 
-def run(n: int, obstacles: int, ticks: int) -> Sample:
-    """One in-process lockstep run of n robots among ``obstacles`` circles, robot 1 metered,
-    then robot 1's inputs replayed to its agent alone."""
+def record(n: int, obstacles: int, ticks: int) -> tuple[RunConfig, Params, Keys, Meter, float]:
+    """One in-process lockstep run of n robots among ``obstacles`` circles, robot 1 metered:
+    its configuration, parameters, keys, robot 1's meter and the run's wall time (s)."""
     scenario = parse_scenario(scenario_text(n, obstacles, ticks))
     params = scenario_params(scenario)
     keys = Keys(f"decentralization-{n}-{obstacles}")
@@ -231,6 +231,47 @@ def run(n: int, obstacles: int, ticks: int) -> Sample:
         for agent in agents:
             agent.close()
         world.close()
+    return config, params, keys, meter, wall_s
+
+
+def calls_per_tick(n: int, obstacles: int, ticks: int) -> float:
+    """Robot 1's work per tick counted, not timed: the median number of Python and C function
+    calls in a tick of its replay (its agent's, and the few of the meter around it): the same
+    on any machine, however busy."""
+    config, params, keys, meter = record(n, obstacles, ticks)[:4]
+    counts: list[int] = []
+    calls = [0]
+
+    def count(frame: object, event: str, arg: object) -> None:
+        if event in ("call", "c_call"):
+            calls[0] += 1
+
+    class Counted(Meter):
+        def end_tick(self) -> None:
+            counts.append(calls[0])
+            calls[0] = 0
+            super().end_tick()
+
+    bus = InProcessBus()
+    counted = Counted(bus)
+    node = AgentNode(counted, keys, ROBOT, config, params)
+    sys.setprofile(count)
+    try:
+        for messages in meter.inbox[:-1]:
+            for key, payload in messages:
+                bus.publish(key, payload)
+            bus.pump()
+            counted.end_tick()
+    finally:
+        sys.setprofile(None)
+        node.close()
+    return float(np.median(counts[WARM_UP:]))
+
+
+def run(n: int, obstacles: int, ticks: int) -> Sample:
+    """One in-process lockstep run of n robots among ``obstacles`` circles, robot 1 metered,
+    then robot 1's inputs replayed to its agent alone."""
+    config, params, keys, meter, wall_s = record(n, obstacles, ticks)
     shared = _figures(meter)
     alone = _figures(replay(config, params, keys, meter))
     us = alone[:, 0] / 1e3
@@ -249,7 +290,7 @@ def run(n: int, obstacles: int, ticks: int) -> Sample:
         sent=sent,
         bytes_out=bytes_out,
         subscriptions=int(shared[:, 5].max()),
-        ticks_per_s=scenario.ticks / wall_s,
+        ticks_per_s=config.ticks / wall_s,
     )
 
 

@@ -49,20 +49,18 @@ def test_the_obstacles_reach_the_agent(rows: list) -> None:  # type: ignore[type
     assert all(by[n, 500] > by[n, 0] + 1 for n in (2, 4, 8, 16))
 
 
-def _fastest(rows: list, n: int, obstacles: int) -> float:  # type: ignore[type-arg]
-    """Robot 1's median compute per tick in its fastest repeat at (n, obstacles): the repeat the
-    machine's other jobs disturbed least (the work itself is the same in every repeat)."""
-    return float(next(r.median_us.low for r in rows if r.n == n and r.obstacles == obstacles))
-
-
-def test_the_agent_cost_does_not_grow_with_the_team(bench: ModuleType, rows: list) -> None:  # type: ignore[type-arg]
-    """The benchmark's flatness figures: from N = 4 (robot 1 has a follower from N = 3) to
-    N = 16, at every obstacle count, robot 1's compute per tick stays within 1.2x (fastest
-    repeat against fastest repeat: a shared machine's interference only ever adds time)."""
+def test_the_agent_work_does_not_grow_with_the_team(bench: ModuleType, rows: list) -> None:  # type: ignore[type-arg]
+    """The flatness, counted rather than timed (the timed figures are the benchmark's, and on a
+    shared machine they jump by 1.5x from one run to the next): from N = 4 (robot 1 has a
+    follower from N = 3) to N = 16 at every obstacle count, and from N = 2 without obstacles,
+    robot 1's calls per tick stay within 1.2x; the obstacles add calls, so the count measures
+    the work."""
     assert set(bench.team_flatness(rows, 4)) == {0, 50, 500}
-    shares = {k: _fastest(rows, 16, k) / _fastest(rows, 4, k) for k in (0, 50, 500)}
-    assert all(share <= bench.LIMIT for share in shares.values()), shares
-    assert _fastest(rows, 16, 0) / _fastest(rows, 2, 0) <= bench.LIMIT  # no obstacles: N = 2 too
+    calls = {(n, k): bench.calls_per_tick(n, k, ticks=120) for n in (2, 4, 16) for k in (0, 50, 500)}
+    for k in (0, 50, 500):
+        assert calls[16, k] <= bench.LIMIT * calls[4, k], calls
+    assert calls[16, 0] <= bench.LIMIT * calls[2, 0], calls
+    assert calls[4, 500] > calls[4, 0], calls
 
 
 def test_the_table_prints_the_claim_ratio_and_its_verdict(bench: ModuleType, rows: list) -> None:  # type: ignore[type-arg]
