@@ -119,14 +119,19 @@ def relayed_place(relation: Relation, j: LeaderState, radius: float, dt: float) 
     )
 
 
+def homing_speed_to(obs: Observation, goal: Place, p: Params) -> float:
+    """C12: eq. 17's gap-keeping speed with the relayed place, e metres away, in the leader's
+    stead, clamped to [v_min, v_max]."""
+    e = math.hypot(goal.x - obs.x, goal.y - obs.y)
+    return dyn.clamp(dyn.homing_speed(goal.v, e, p.t2c), p.v_min, p.v_max)
+
+
 def homing_drive(obs: Observation, goal: Place, gain: float, p: Params) -> FormationDrive:
     """C12: head straight for the relayed place (-k sin(phi - psi_place), eq. 6's form) at
-    eq. 17's gap-keeping speed with the place in the leader's stead."""
+    ``homing_speed_to``."""
     direction = dyn.bearing(obs.x, obs.y, goal.x, goal.y)
-    e = math.hypot(goal.x - obs.x, goal.y - obs.y)
-    speed = dyn.homing_speed(goal.v, e, p.t2c)
     return FormationDrive(
-        dyn.column_rate(obs.phi, direction, gain), direction, dyn.clamp(speed, p.v_min, p.v_max), ((gain, direction),)
+        dyn.column_rate(obs.phi, direction, gain), direction, homing_speed_to(obs, goal, p), ((gain, direction),)
     )
 
 
@@ -165,7 +170,7 @@ def follower_drive(
             centre = relation.d + obs.radius + j.radius
             if goal is not None:  # C12: the place relayed down the chain
                 px, py = goal.x, goal.y
-                speed = homing_drive(obs, goal, p.k_line, p).speed
+                speed = homing_speed_to(obs, goal, p)
             else:
                 px, py = desired_position(relation, j.x, j.y, j.phi, obs.radius, j.radius)
             direction = dyn.bearing(obs.x, obs.y, px, py)
