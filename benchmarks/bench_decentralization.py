@@ -189,11 +189,14 @@ class Sample:
     ticks_per_s: float
 
 
-def replay(config: RunConfig, params: Params, keys: Keys, recorded: Meter) -> Meter:
+def replay(
+    config: RunConfig, params: Params, keys: Keys, recorded: Meter, meter_type: type[Meter] | None = None
+) -> Meter:
     """Robot 1's agent alone on a bus of its own, fed what it received in the run, tick by tick,
-    as in its own OS process; RuntimeError unless it sends exactly what it sent in the run."""
+    as in its own OS process; RuntimeError unless it sends exactly what it sent in the run.
+    ``meter_type``: the Meter (sub)class around the agent."""
     bus = InProcessBus()
-    meter = Meter(bus)
+    meter = (meter_type or Meter)(bus)
     node = AgentNode(meter, keys, ROBOT, config, params)
     for messages in recorded.inbox[:-1]:
         for key, payload in messages:
@@ -252,19 +255,11 @@ def calls_per_tick(n: int, obstacles: int, ticks: int) -> float:
             calls[0] = 0
             super().end_tick()
 
-    bus = InProcessBus()
-    counted = Counted(bus)
-    node = AgentNode(counted, keys, ROBOT, config, params)
     sys.setprofile(count)
     try:
-        for messages in meter.inbox[:-1]:
-            for key, payload in messages:
-                bus.publish(key, payload)
-            bus.pump()
-            counted.end_tick()
+        replay(config, params, keys, meter, Counted)
     finally:
         sys.setprofile(None)
-        node.close()
     return float(np.median(counts[WARM_UP:]))
 
 
