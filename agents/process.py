@@ -54,6 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = decode(bus.fetch(keys.run_config()), RunConfig)
         params = Params(**config.params)  # type: ignore[arg-type]
+        # what a stopped process must not lose (zenoh-ext's cache and recovery; deploy/acl.py):
+        # in lockstep one command and one sense are ever in flight
+        bus.keep(keys.cmd(args.id), 1)
+        bus.recover(keys.sense(args.id))
         node = AgentNode(
             bus, keys, args.id, config, params, lockstep=args.mode == "lockstep", diagnostics=not args.no_diag
         )

@@ -73,6 +73,25 @@ def _common(keys: Keys, rid: str) -> list[dict[str, Any]]:
     ]
 
 
+def _recovery(
+    keys: Keys, rid: str, kept: Sequence[str], recovered: Sequence[str], flow: str = "ingress"
+) -> list[dict[str, Any]]:
+    """zenoh-ext's recovery (protocol/zenoh_bus.py ``keep``, ``recover``): the cache's queryable,
+    heartbeat and replies of the ``kept`` keys; the heartbeat subscriber and cache queries of
+    the ``recovered`` key expressions."""
+    rules = []
+    if kept:
+        rules += [
+            _rule(f"{rid}-keeps", ["put", "declare_queryable"], [keys.kept(k) for k in kept], flow),
+            _rule(f"{rid}-replays", ["reply"], list(kept), flow),
+        ]
+    if recovered:
+        rules.append(
+            _rule(f"{rid}-recovers", ["declare_subscriber", "query"], [keys.recovering(k) for k in recovered], flow)
+        )
+    return rules
+
+
 def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
     rid = role_of_robot(robot)
     return [
@@ -83,6 +102,7 @@ def robot_rules(keys: Keys, robot: int) -> list[dict[str, Any]]:
             ["declare_subscriber"],
             [keys.sense(robot), keys.state("*"), keys.team(), keys.control()],
         ),
+        *_recovery(keys, rid, [keys.cmd(robot)], [keys.sense(robot)]),
         *_common(keys, rid),
     ]
 
@@ -100,6 +120,7 @@ def world_rules(keys: Keys, robots: Sequence[int]) -> list[dict[str, Any]]:
             ["declare_subscriber"],
             [keys.cmd_all(), keys.team_command(), keys.control(), keys.progress()],
         ),
+        *_recovery(keys, "world", [keys.truth(), *map(keys.sense, robots)], [keys.cmd_all(), keys.progress()]),
         *_common(keys, "world"),
     ]
 
@@ -109,6 +130,7 @@ def recorder_rules(keys: Keys) -> list[dict[str, Any]]:
         _rule("recorder-says", ["put"], [keys.progress()]),
         _rule("recorder-token", ["liveliness_token"], [keys.alive("recorder")]),
         _rule("recorder-hears", ["declare_subscriber"], [keys.everything()]),
+        *_recovery(keys, "recorder", [keys.progress()], [keys.truth()]),
         *_common(keys, "recorder"),
     ]
 
@@ -141,11 +163,23 @@ def spoken(keys: Keys, robots: Sequence[int]) -> list[str]:
     ]
 
 
+def kept(keys: Keys, robots: Sequence[int]) -> list[str]:
+    """Every key published with zenoh-ext's cache (``keep``): what a process stopped for a few
+    seconds must not lose, the world's truths and senses, the commands, the recorder's progress."""
+    return [keys.truth(), keys.progress(), *map(keys.sense, robots), *map(keys.cmd, robots)]
+
+
+def recovered(keys: Keys) -> list[str]:
+    """Every key expression subscribed to with zenoh-ext's recovery (``recover``)."""
+    return [keys.truth(), keys.progress(), keys.cmd_all(), keys.sense("*")]
+
+
 def relay_rules(rid: str, keys: Keys, robots: Sequence[int], flow: str = "ingress") -> list[dict[str, Any]]:
     """Everything of the run: what a router forwards (and what members may be sent)."""
     return [
         _rule(f"{rid}-says", SAYING, spoken(keys, robots), flow),
         _rule(f"{rid}-declares", DECLARING, [keys.everything()], flow),
+        *_recovery(keys, rid, kept(keys, robots), recovered(keys), flow),
     ]
 
 

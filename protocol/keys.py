@@ -35,11 +35,22 @@ class Keys:
 
         The world is the one source of the senses and the one sink of the commands,
         and its ``world/truth`` carries both (see ``Truth``), so the recorder gets one
-        message for those 2N a tick.
+        message for those 2N a tick.  The world's keys are named one by one: the recorder
+        subscribes to ``world/truth`` apart (recording/process.py).
         """
         return [
             f"{self.prefix}/{part}"
-            for part in ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag", "robot/*/event")
+            for part in (
+                "world/truth",
+                "world/tick",
+                "world/map",
+                "world/event",
+                "team/**",
+                "run/**",
+                "robot/*/state",
+                "robot/*/diag",
+                "robot/*/event",
+            )
         ]
 
     def topic(self, key: str) -> str:
@@ -57,6 +68,19 @@ class Keys:
         """The recorder's progress: a ``WorldTick`` of the latest truth it has written (the
         world of a lockstep run keeps within a window of it)."""
         return f"{self.prefix}/recorder/progress"
+
+    def kept(self, key: str) -> str:
+        """What zenoh-ext's AdvancedPublisher on ``key`` declares and puts besides ``key``
+        (protocol/zenoh_bus.py ``advertise_cached``): its cache's queryable and its heartbeat,
+        on ``key/@adv/pub/<zid>/<eid>/_``.  ``**`` never matches an ``@`` chunk, so
+        ``everything`` does not include them."""
+        return f"{key}/@adv/pub/*/*/_"
+
+    def recovering(self, key: str) -> str:
+        """What zenoh-ext's AdvancedSubscriber on ``key`` declares and asks besides ``key``
+        (``subscribe_recovering``): its heartbeat subscriber, on ``key/@adv/pub/**``, and its
+        queries of a publisher's cache, on ``key/@adv/*/<zid>/<eid>/**``."""
+        return f"{key}/@adv/**"
 
     def world_map(self) -> str:
         return f"{self.prefix}/world/map"

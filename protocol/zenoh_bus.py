@@ -17,10 +17,15 @@ from collections.abc import Callable
 from typing import Any
 
 import zenoh
+import zenoh.ext
 
 from protocol.bus import Callback
 
 log = logging.getLogger(__name__)
+
+HEARTBEAT_S = 0.5
+"""An ``advertise_cached`` publisher's heartbeat period: within it of its link coming back, a
+subscriber that missed the last puts sees it and recovers them."""
 
 
 class ZenohSubscription:
@@ -43,6 +48,8 @@ class ZenohBus:
         self._publishers: dict[str, Any] = {}
         self._subscriptions: list[ZenohSubscription] = []
         self._tokens: list[Any] = []
+        self._kept: list[tuple[zenoh.KeyExpr, int]] = []  # see keep
+        self._recovered: set[str] = set()  # see recover
         self._closed = False
 
     def publish(self, key: str, payload: bytes) -> None:
@@ -54,9 +61,63 @@ class ZenohBus:
         publisher.put(payload)
 
     def _declare(self, key: str) -> Any:
+        samples = next((samples for expr, samples in self._kept if expr.includes(key)), 0)
+        if samples:
+            self.advertise_cached(key, samples)
+            return self._publishers[key]
         publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         self._publishers[key] = publisher
         return publisher
+
+    def keep(self, key_expr: str, samples: int) -> None:
+        """Every key of ``key_expr`` this bus publishes on goes through ``advertise_cached``
+        with ``samples``: say it before the first publish (or advertise) of those keys."""
+        self._kept.append((zenoh.KeyExpr(key_expr), samples))
+
+    def recover(self, key_expr: str) -> None:
+        """``subscribe(key_expr, ...)`` is ``subscribe_recovering``: say it before subscribing."""
+        self._recovered.add(key_expr)
+
+    def advertise_cached(self, key: str, samples: int, heartbeat_s: float = HEARTBEAT_S) -> None:
+        """Declare the key's publisher as zenoh-ext's AdvancedPublisher: it keeps its last
+        ``samples`` puts for ``subscribe_recovering`` subscribers that missed them, numbers
+        its puts, and heartbeats its latest number every ``heartbeat_s`` (so a subscriber
+        also sees that it missed the last ones).  Its extra key expressions are the key's
+        ``@adv/pub/...`` (deploy/acl.py)."""
+        block = zenoh.CongestionControl.BLOCK
+        self._publishers[key] = zenoh.ext.declare_advanced_publisher(
+            self.session,
+            key,
+            congestion_control=block,
+            cache=zenoh.ext.CacheConfig(samples, replies_config=zenoh.ext.RepliesConfig(congestion_control=block)),
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=heartbeat_s, sporadic_heartbeat=None),
+        )
+
+    def subscribe_recovering(self, key_expr: str, callback: Callback) -> ZenohSubscription:
+        """``subscribe`` as zenoh-ext's AdvancedSubscriber: the puts of an ``advertise_cached``
+        publisher that it missed (a gap in their numbers, or a heartbeat past the last one
+        it has) it queries from that publisher's cache, and delivers every put in order;
+        what the cache no longer holds is logged as missed."""
+
+        def deliver(sample: zenoh.Sample) -> None:
+            with self.lock:
+                if self._closed:
+                    return
+                try:
+                    callback(str(sample.key_expr), sample.payload.to_bytes())
+                except Exception:  # a node's bug must not kill zenoh's thread silently
+                    log.exception("callback on %s failed", sample.key_expr)
+
+        def missed(miss: zenoh.ext.Miss) -> None:
+            log.warning("%s: %d samples missed and not recovered", key_expr, miss.nb)
+
+        subscriber = zenoh.ext.declare_advanced_subscriber(
+            self.session, key_expr, deliver, recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True)
+        )
+        self._subscriptions.append(ZenohSubscription(subscriber.sample_miss_listener(missed)))
+        subscription = ZenohSubscription(subscriber)
+        self._subscriptions.append(subscription)
+        return subscription
 
     def advertise(self, key: str) -> None:
         """Declare the key's publisher now (zenoh's declare_publisher), not on the first put."""
@@ -70,6 +131,9 @@ class ZenohBus:
         return bool(status.matching)
 
     def subscribe(self, key_expr: str, callback: Callback) -> ZenohSubscription:
+        if key_expr in self._recovered:
+            return self.subscribe_recovering(key_expr, callback)
+
         def deliver(sample: zenoh.Sample) -> None:
             with self.lock:
                 if self._closed:
@@ -124,6 +188,16 @@ class ZenohBus:
         self._subscriptions.append(
             ZenohSubscription(self.session.liveliness().declare_subscriber(key_expr, deliver, history=True))
         )
+
+    def token_present(self, key_expr: str, timeout_s: float = 1.0) -> bool:
+        """Whether a liveliness token matches ``key_expr``, by zenoh's liveliness query (False
+        once this bus is closed)."""
+        if self._closed:
+            return False
+        try:
+            return any(reply.ok is not None for reply in self.session.liveliness().get(key_expr, timeout=timeout_s))
+        except zenoh.ZError:  # the session closed meanwhile
+            return False
 
     def await_gone(self, key_expr: str, timeout_s: float) -> bool:
         """Wait until no liveliness token matches ``key_expr``; False if one is still there

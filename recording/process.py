@@ -104,6 +104,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         drained = threading.Event()
 
         progress, truth = keys.progress(), keys.truth()
+        # what a stopped process must not lose (zenoh-ext's cache and recovery; deploy/acl.py):
+        # the truths, and the latest progress (the world may be waiting for it)
+        bus.keep(progress, 1)
+        bus.recover(truth)
         bus.advertise(progress)
 
         def tell_progress() -> None:

@@ -11,6 +11,13 @@ RECORDER_WINDOW ticks ahead of the latest truth the recorder says it has written
 (``recorder/progress``), and at the end it waits for the last one.  A recorder that
 is starved of CPU (or stopped) then slows the run instead of falling behind without
 bound, and no truth waits in a buffer when the run's processes close their links.
+
+A process without CPU for a few seconds (stopped, or on a loaded machine) expires the
+others' 1 s leases from its own side once it resumes and closes its links, until they are
+made again.  What is in flight then is not lost: the truths, the senses, the commands and
+the recorder's progress go through zenoh-ext's cache and recovery (protocol/zenoh_bus.py
+``keep``, ``recover``), and a robot whose token vanishes is dead only once a liveliness query
+DEATH_GRACE_S later confirms it.
 """
 
 from __future__ import annotations
@@ -40,9 +47,25 @@ A 64-robot team missed its first ~5 ticks after a one-tick warm-up, and none aft
 RECORDER_WINDOW = 100
 """Lockstep: the most ticks the world runs ahead of the recorder's progress."""
 
+TRUTH_CACHE = RECORDER_WINDOW
+"""The truths the world keeps for a recorder that missed them (zenoh-ext's cache): in lockstep
+the world publishes the truth of tick t - 1 only once the recorder has written t - 1 -
+RECORDER_WINDOW, so at most RECORDER_WINDOW - 1 truths are ever unwritten."""
+
+SENSE_CACHE = 1
+"""The senses the world keeps per robot: in lockstep it publishes a robot's next sense only
+once it has its command for the last one, so one is ever in flight."""
+
 RECORDER_TIMEOUT_S = 60.0
 """Lockstep: the longest wait for the recorder's progress; after it the world goes on
 without waiting for the recorder (a warning), as it does once the recorder's token is gone."""
+
+DEATH_GRACE_S = 2.0
+"""How long a robot's liveliness token is gone before the world asks whether it is there.
+A process that was itself without CPU for a few seconds (stopped, or a loaded machine)
+expires the others' 1 s leases from its own side once it resumes: it sees every token
+vanish, and come back as the links are made again.  In lockstep the world waits for the
+robot's command meanwhile (``--tick-timeout``, 5 s), so a death lands on the same tick."""
 
 HOLD_TIMEOUT_S = 30.0
 """Longest wait for the supervisor's go at a hold tick (a restart starts a whole process)."""
@@ -101,6 +124,11 @@ class WorldProcess:
         self.hold_timeout_s = None if math.isinf(hold_timeout_s) else hold_timeout_s
         self.bus, self.keys, self.config = bus, keys, config
         self.realtime = mode == "realtime"
+        # what a stopped process must not lose (zenoh-ext's cache and recovery; deploy/acl.py)
+        bus.keep(keys.truth(), TRUTH_CACHE)
+        bus.keep(keys.sense("*"), SENSE_CACHE)
+        bus.recover(keys.cmd_all())
+        bus.recover(keys.progress())
         self.world = WorldNode(bus, keys, config, realtime=self.realtime)
         self.tick_timeout = tick_timeout
         self.ready = threading.Condition(bus.lock)
@@ -118,6 +146,8 @@ class WorldProcess:
         self.recorded = -1  # the latest truth the recorder says it has written
         self.recorder_alive = False
         self.recorder_stalled = False
+        self._vanished: dict[int, int] = {}  # robot -> its vanishing's number, its death not yet confirmed
+        self._vanishings = 0
         bus.subscribe(keys.control(), self._on_control)
         bus.subscribe(keys.progress(), self._on_progress)
         bus.watch_liveliness(keys.alive("robot", "*"), self._on_liveliness)
@@ -180,14 +210,37 @@ class WorldProcess:
                 log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick, self.hold_timeout_s)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
+        """A robot's token appeared (it is alive at once) or vanished (it dies once that is
+        confirmed, DEATH_GRACE_S later: ``_confirm_death``)."""
         try:
             robot = int(key.rsplit("/", 1)[1])
         except ValueError:
             return
-        if robot in self.world.index:
-            if not alive:
-                log.warning("robot %d is gone: it stops", robot)
-            self.world.set_alive(robot, alive)
+        if robot not in self.world.index:
+            return
+        if alive:
+            self._vanished.pop(robot, None)
+            self.world.set_alive(robot, True)
+            self.ready.notify_all()
+        elif robot not in self._vanished:
+            self._vanishings += 1
+            self._vanished[robot] = self._vanishings
+            timer = threading.Timer(DEATH_GRACE_S, self._confirm_death, (robot, key, self._vanishings))
+            timer.daemon = True
+            timer.start()
+
+    def _confirm_death(self, robot: int, key: str, vanishing: int) -> None:
+        """A robot whose token vanished DEATH_GRACE_S ago is dead unless it came back meanwhile
+        or a liveliness query still finds its token."""
+        present = self.bus.token_present(key)  # outside the lock: the bus's callbacks go on
+        with self.lock:
+            if self._vanished.get(robot) != vanishing:
+                return  # it came back (and may have vanished again since)
+            del self._vanished[robot]
+            if present:
+                return
+            log.warning("robot %d is gone: it stops", robot)
+            self.world.set_alive(robot, False)
             self.ready.notify_all()
 
     def _await_commands(self, tick: int, timeout_s: float, what: str = "tick") -> None:

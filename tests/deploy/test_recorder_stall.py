@@ -77,12 +77,6 @@ def _written(path: Path) -> list[tuple[int, int]]:
     ]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="a known defect, intermittent: once resumed, the stopped recorder's own session can expire "
-    "the others' 1 s leases and drop the truths in flight (ticks 100-192 lost in one CI run; the "
-    "file reads INCOMPLETE); it passes in most runs",
-)
 def test_a_stopped_recorder_holds_the_world_back_and_loses_no_truth(tmp_path: Path) -> None:
     scenario = replace(load_scenario("fig6-line"), duration_s=60.0)
     params = scenario_params(scenario)
