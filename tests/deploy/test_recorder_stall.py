@@ -3,7 +3,9 @@
 The recorder is SIGSTOPped (by PID) for longer than the liveliness lease in the middle of a
 lockstep run and resumed: every tick's truth must still be in the file, bit for bit the
 in-process run's, and while it was stopped the world ran at most ``RECORDER_WINDOW`` ticks
-past the last truth it had written.
+past the last truth it had written.  Once resumed, the recorder's own session may expire
+the others' 1 s leases and make its links again: the truths in flight then come from the
+world's cache (zenoh-ext's recovery, world/process.py TRUTH_CACHE).
 """
 
 from __future__ import annotations
