@@ -25,6 +25,17 @@ Ingress, per role:
   answers ``run/config``.  Its session polices every client's and peer's
   ingress, so what it forwards has passed the policy.
 
+What a stopped process must not lose goes through zenoh-ext's cache and recovery
+(protocol/zenoh_bus.py ``keep``, ``recover``), each with its own key expressions under an
+``@adv`` chunk, which the run's wildcard does not match: the publisher of a kept key
+(``kept``: the world's ``world/truth`` and ``robot/<id>/sense``, a robot's ``robot/<id>/cmd``,
+the recorder's ``recorder/progress``) puts its heartbeat on and declares its cache's
+queryable on ``<key>/@adv/pub/*/*/_`` and replies on ``<key>``; the subscriber of a
+recovered key expression (``recovered``: the recorder's truths, the world's commands and
+progress, a robot's own sense) subscribes to the heartbeats and queries the caches on
+``<key expr>/@adv/**``.  zenoh-ext's liveliness-based detection of publishers and
+subscribers is not used, and no liveliness token or watch under ``@adv`` is allowed.
+
 Egress is allowed to every member of the run (only they can connect), on the
 run's keys only.
 
