@@ -16,8 +16,9 @@ A process without CPU for a few seconds (stopped, or on a loaded machine) expire
 others' 1 s leases from its own side once it resumes and closes its links, until they are
 made again.  What is in flight then is not lost: the truths, the senses, the commands and
 the recorder's progress go through zenoh-ext's cache and recovery (protocol/zenoh_bus.py
-``keep``, ``recover``), and a robot whose token vanishes is dead only once a liveliness query
-DEATH_GRACE_S later confirms it.
+``keep``, ``recover``), and in lockstep a robot whose token vanishes is dead only once a
+liveliness query DEATH_GRACE_S later confirms it (in realtime, where no one waits for it, a
+silent robot stops at once, and moves again once its token is back).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ RECORDER_TIMEOUT_S = 60.0
 without waiting for the recorder (a warning), as it does once the recorder's token is gone."""
 
 DEATH_GRACE_S = 2.0
-"""How long a robot's liveliness token is gone before the world asks whether it is there.
+"""Lockstep: how long a robot's liveliness token is gone before the world asks whether it is there.
 A process that was itself without CPU for a few seconds (stopped, or a loaded machine)
 expires the others' 1 s leases from its own side once it resumes: it sees every token
 vanish, and come back as the links are made again.  In lockstep the world waits for the
@@ -210,17 +211,19 @@ class WorldProcess:
                 log.warning("tick %d: no go from the supervisor within %.0f s; going on", tick, self.hold_timeout_s)
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
-        """A robot's token appeared (it is alive at once) or vanished (it dies once that is
-        confirmed, DEATH_GRACE_S later: ``_confirm_death``)."""
+        """A robot's token appeared (it is alive at once) or vanished: in lockstep it dies once
+        that is confirmed, DEATH_GRACE_S later (``_confirm_death``); in realtime at once."""
         try:
             robot = int(key.rsplit("/", 1)[1])
         except ValueError:
             return
         if robot not in self.world.index:
             return
-        if alive:
+        if alive or self.realtime:  # realtime: a silent robot stops at once (it is waited for by no one)
+            if not alive:
+                log.warning("robot %d is gone: it stops", robot)
             self._vanished.pop(robot, None)
-            self.world.set_alive(robot, True)
+            self.world.set_alive(robot, alive)
             self.ready.notify_all()
         elif robot not in self._vanished:
             self._vanishings += 1
