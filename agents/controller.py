@@ -163,7 +163,9 @@ def follower_drive(
         direction = dyn.line_resultant_attractor(
             psi_ij, d_ij, relation.d, relation.side, p.delta_psi, p.mu, p.c4_line_side
         )
-        lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, j.phi)
+        # C14: along the formation's heading (the relayed place's, C12), not the leader's own
+        track = goal.phi if p.c14_lag_along_formation and goal is not None else j.phi
+        lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, track)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
         attractors: tuple[tuple[float, float], ...] = ((p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
         if p.c9_line_homing and homing(obs, relation, j):

@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C13 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C14 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ CORRECTIONS = (
     "c11_pass_behind",
     "c12_relayed_places",
     "c13_time_to_contact_ahead",
+    "c14_lag_along_formation",
 )
 
 
@@ -86,6 +87,9 @@ class Params:
     c13_time_to_contact_ahead: bool = _p(
         True, "C13", "", "eq. 16's d_min over the obstructions whose range holds the heading, not every return"
     )
+    c14_lag_along_formation: bool = _p(
+        True, "C14", "", "C3's along-track lag along the formation's heading (C12's relayed place), not the leader's"
+    )
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(
@@ -142,7 +146,7 @@ class Params:
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C13 off (the paper as written)."""
+        """The same constants with every correction C1-C14 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:
