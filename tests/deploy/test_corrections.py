@@ -1,4 +1,4 @@
-"""Corrections C1-C13 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C14 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -293,3 +293,38 @@ def test_c12_place_is_extrapolated_with_the_pose_under_compensation() -> None:
         assert seen.place is not None
         assert math.isclose(seen.place.x, 1.0, abs_tol=1e-12) and math.isclose(seen.place.y, 2.0 + shift)
         assert math.isclose(seen.x, 0.1 * 4 * 0.05 if compensate else 0.0)
+
+
+def _heading_sway(poses: np.ndarray, robot: int, last_s: float, dt: float = 0.05) -> float:
+    """RMS of robot's heading off robot 0's over the last ``last_s`` seconds (rad)."""
+    tail = poses[-round(last_s / dt) :, :, 2]
+    off = (tail[:, robot] - tail[:, 0] + math.pi) % (2 * math.pi) - math.pi
+    return float(np.sqrt(np.mean(off**2)))
+
+
+def test_c14_lag_along_formation() -> None:
+    # a formed line of seven: along its leader's own heading, each follower's lag carries the
+    # leader's sway into its speed, and the sway grows down the chain to the tail, robot 6
+    without = run_case("c14-line-sway", c14_lag_along_formation=False)
+    assert not without.phase()["converged"], without.phase()
+    corrected = run_case("c14-line-sway")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    sway_without, sway = _heading_sway(without.poses, 6, 50.0), _heading_sway(corrected.poses, 6, 50.0)
+    assert sway_without > 1.5 * sway, (math.degrees(sway_without), math.degrees(sway))
+
+
+def test_c14_takes_the_lag_along_the_places_heading() -> None:
+    # a line follower at its place, D = 0.7 m left of its leader, the formation heading +x;
+    # the leader's own heading swayed 15 deg to the left
+    sensors = _sensors()
+    sway = math.radians(15.0)
+    place = Place(x=0.0, y=0.0, phi=0.0, v=0.2)
+    leader = LeaderState(x=0.0, y=0.0, phi=sway, v=0.2, radius=0.1, place=place)
+    relation = Relation(robot=1, leader=0, kind="line", d=0.5, side=1)
+    obs = Observation(x=0.0, y=0.7, phi=0.0, v=0.2, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader)
+    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    without = decide(obs, relation, sensors, Params().with_overrides({"c14_lag_along_formation": False}), 0.0, 0.0)
+    assert math.isclose(corrected.v_d, 0.2)  # abreast along +x: no lag
+    # along the leader's heading the follower seems D sin(15 deg) ahead: C3 slows it down
+    assert math.isclose(without.v_d, 0.2 - 0.7 * math.sin(sway) / Params().t2c_line)
