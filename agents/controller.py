@@ -217,7 +217,10 @@ def leader_mask(obs: Observation, sensors: SensorModel, p: Params, sensed: Seque
 
 
 Followers = Mapping[int, Sequence[tuple[Relation, float]]]
-"""(relation, radius) of the followers in formation of each leader: correction C8's view of the team."""
+"""(relation, radius) of the followers in formation of each leader: correction C8's view of the team;
+the team leader's own under ``TEAM_LEADER`` (C15 needs every radius)."""
+
+TEAM_LEADER = -1
 
 NO_FOLLOWERS: Followers = MappingProxyType({})
 
@@ -231,6 +234,8 @@ def followers_by_leader(
     for mate in team:
         if mate.kind is not None and mate.leader is not None:
             grouped.setdefault(mate.leader, []).append((mate, radii[mate.robot]))
+        elif mate.leader is None:
+            grouped.setdefault(TEAM_LEADER, []).append((mate, radii[mate.robot]))
     return {leader: tuple(mates) for leader, mates in grouped.items()}
 
 
@@ -243,18 +248,60 @@ def follower_place_in_view(sensors: SensorModel, mate: Relation, radius: float, 
     return in_view(sensors, *desired_position(mate, 0.0, 0.0, 0.0, radius, radius_i), radius)
 
 
+def _relation_of(followers: Followers, robot: int) -> tuple[Relation, float] | None:
+    """(relation, radius) of ``robot`` in the team (None: not in it)."""
+    for mates in followers.values():
+        for mate, radius in mates:
+            if mate.robot == robot:
+                return mate, radius
+    return None
+
+
+def co_follower_places(j: LeaderState, leader: int, followers: Followers) -> list[tuple[float, float, float]]:
+    """Correction C15: (x, y, R) of the places of the leader's co-followers (the other
+    followers of the leader's own leader), laid out from the leader's place (C12; its pose
+    when it sends none): the leader's leader's place is that place less the leader's offset
+    (section 6's geometry), and the co-followers' places that one plus theirs."""
+    found = _relation_of(followers, leader)
+    if found is None:
+        return []
+    relation_j, radius_j = found
+    grand = relation_j.leader
+    if grand is None:
+        return []
+    above = _relation_of(followers, grand)
+    if above is None:
+        return []
+    radius_g = above[1]
+    place = j.place or Place(x=j.x, y=j.y, phi=j.phi, v=j.v)
+    ox, oy = desired_position(relation_j, 0.0, 0.0, place.phi, radius_j, radius_g)
+    gx, gy = place.x - ox, place.y - oy
+    return [
+        (*desired_position(mate, gx, gy, place.phi, radius, radius_g), radius)
+        for mate, radius in followers.get(grand, ())
+        if mate.robot != leader
+    ]
+
+
 def teammate_places(
-    obs: Observation, relation: Relation, followers: Followers, sensors: SensorModel | None = None
+    obs: Observation,
+    relation: Relation,
+    followers: Followers,
+    sensors: SensorModel | None = None,
+    co_followers: bool = False,
 ) -> list[tuple[float, float, float]]:
     """(x, y, R) of the desired places this robot can place: those of the team-mates that
     share its leader (from the leader's pose) and of its own followers (from its own pose);
-    with ``sensors``, of its own followers only those the ring can see."""
+    with ``sensors``, of its own followers only those the ring can see; with
+    ``co_followers`` (C15) also its leader's co-followers."""
     j = obs.leader
     places = []
     if j is not None and relation.leader is not None:
         for mate, radius in followers.get(relation.leader, ()):
             if mate.robot != relation.robot:
                 places.append((*desired_position(mate, j.x, j.y, j.phi, radius, j.radius), radius))
+        if co_followers:
+            places += co_follower_places(j, relation.leader, followers)
     for mate, radius in followers.get(relation.robot, ()):
         if sensors is None or follower_place_in_view(sensors, mate, radius, obs.radius):
             places.append((*desired_position(mate, obs.x, obs.y, obs.phi, radius, obs.radius), radius))
@@ -282,7 +329,7 @@ def teammate_mask(
     j = obs.leader
     if j is None:
         return cleared
-    for x_k, y_k, r_k in teammate_places(obs, relation, followers, sensors):
+    for x_k, y_k, r_k in teammate_places(obs, relation, followers, sensors, p.c15_formation_neighbours):
         predicted = predicted_hits(obs.x, obs.y, obs.phi, obs.radius, sensors, sensed, x_k, y_k, r_k)
         here = explained(obs.ir_m, sensed, predicted, p.place_tolerance)
         if not here:
@@ -313,7 +360,10 @@ def decide(
     if sensed and p.c1_leader_masking and relation.kind in ("column", "oblique") and obs.leader is not None:
         leader_returns = leader_mask(obs, sensors, p, sensed)
         if p.c10_safety_gap:  # C10: a leader within g_safe plus the stopping distance is an obstruction
-            leader_returns = {s for s in leader_returns if obs.ir_m[s] >= near}
+            # C16: the distance to stop from the speed at which it closes on the leader
+            closing = obs.v - obs.leader.v if p.c16_closing_speed else obs.v
+            near_leader = dyn.unmasked_gap(closing, p.safety_gap, p.c_v)
+            leader_returns = {s for s in leader_returns if obs.ir_m[s] >= near_leader}
         kept = [s for s in sensed if s not in leader_returns]
         masked, sensed = len(sensed) - len(kept), kept
 
@@ -341,14 +391,18 @@ def decide(
     # read once: the loop runs once per sensor with a return
     phi, radius, beta_1, beta_2, delta_zeta = obs.phi, obs.radius, p.beta_1, p.beta2, sensors.sector_width
     c10, c13, psi_formation = p.c10_safety_gap, p.c13_time_to_contact_ahead, drive.direction
+    c15, g_safe = p.c15_formation_neighbours, p.safety_gap
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), sensors.zeta_s[s]
         psi_s = phi + zeta_s
         lambda_s = dyn.obstacle_strength(d_s, beta_1, beta_2)
         sigma_s = dyn.obstacle_range(d_s, delta_zeta, radius)
+        at_place = cleared is not None and s in cleared
+        if at_place and c15 and d_s >= g_safe:
+            continue  # C15: a team-mate at its place beside the path, not an obstruction at all
         f_obstacles += dyn.forcelet(phi, psi_s, lambda_s, sigma_s)
         forcelets.append((psi_s, lambda_s, sigma_s))
-        if cleared is not None and s in cleared and not (c10 and d_s < near):
+        if at_place and not (c10 and d_s < near):
             continue  # C8: a team-mate in formation beside the path, a force-let only
         ahead = dyn.in_obstacle_regime(zeta_s, sigma_s) or (
             yielding and dyn.direction_obstructed(psi_formation, psi_s, sigma_s)

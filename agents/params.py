@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C14 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C16 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ CORRECTIONS = (
     "c12_relayed_places",
     "c13_time_to_contact_ahead",
     "c14_lag_along_formation",
+    "c15_formation_neighbours",
+    "c16_closing_speed",
 )
 
 
@@ -90,6 +92,12 @@ class Params:
     c14_lag_along_formation: bool = _p(
         True, "C14", "", "C3's along-track lag along the formation's heading (C12's relayed place), not the leader's"
     )
+    c15_formation_neighbours: bool = _p(
+        True, "C15", "", "C8 also for the leader's co-followers; a team-mate at its place: no force-let beyond g_safe"
+    )
+    c16_closing_speed: bool = _p(
+        True, "C16", "", "C10's unmasked gap to the leader from the closing speed v - v_j, not v"
+    )
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(
@@ -146,7 +154,7 @@ class Params:
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C14 off (the paper as written)."""
+        """The same constants with every correction C1-C16 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:

@@ -1,4 +1,4 @@
-"""Corrections C1-C14 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C16 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -12,11 +12,20 @@ import math
 import numpy as np
 import pytest
 
-from agents.controller import LeaderState, Observation, SensorModel, decide, followers_by_leader
+from agents.controller import (
+    LeaderState,
+    Observation,
+    SensorModel,
+    co_follower_places,
+    decide,
+    followers_by_leader,
+)
+from agents.formations import make_star_a, star_gaps
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
 from protocol.messages import Place, Relation, SensorSpec
-from tests.conftest import run_case
+from recording.metrics import follower_errors, reference_headings
+from tests.conftest import CaseRun, run_case
 
 
 def _gap(poses: np.ndarray, i: int, j: int, radius: float = 0.1) -> np.ndarray:
@@ -160,7 +169,10 @@ def test_c8_clears_a_teammate_beside_the_path_only() -> None:
     assert without.regime == "obstacle" and without.v_d < 0.21  # d_min / T_2c,obs: about v_j
     # formation speed v_j + 0.14 / T_2c (eq. 17 with C5): it closes on its place
     assert corrected.regime == "formation" and math.isclose(corrected.v_d, 0.27, abs_tol=0.01)
-    assert corrected.f_obstacles == without.f_obstacles  # the force-lets stay
+    # C8 alone keeps the force-lets; C15 drops that of a team-mate at its place (0.14 m off)
+    c8_only = decide(obs, relation, sensors, p.with_overrides({"c15_formation_neighbours": False}), 0.0, 0.0, followers)
+    assert c8_only.regime == "formation" and c8_only.f_obstacles == without.f_obstacles != 0.0
+    assert corrected.f_obstacles == 0.0 and corrected.forcelets == ()
     # a team-mate whose place lies on the path (robot 1 in column at 0.75 m, between
     # robot 3 and its place) is kept: its return holds robot 3 in the obstacle regime
     on_path = [*team[:1], (Relation(robot=1, leader=0, kind="column", d=0.75), 0.1), *team[2:]]
@@ -328,3 +340,63 @@ def test_c14_takes_the_lag_along_the_places_heading() -> None:
     assert math.isclose(corrected.v_d, 0.2)  # abreast along +x: no lag
     # along the leader's heading the follower seems D sin(15 deg) ahead: C3 slows it down
     assert math.isclose(without.v_d, 0.2 - 0.7 * math.sin(sway) / Params().t2c_line)
+
+
+def test_c15_c16_star_a_tight() -> None:
+    # star-a at d = 0.357 m: robot 3 sits 0.122 m behind robot 0 and from robots 1 and 2
+    corrected = run_case("c15-star-a-tight")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    d_b = (0.357 + 0.2) / math.sqrt(3) - 0.2
+    assert abs(_gap(corrected.poses, 3, 0)[-600:].mean() - d_b) < 0.01
+    # C15 off: robots 1 and 2 keep robot 3's force-let and stand off their places
+    without = run_case("c15-star-a-tight", c15_formation_neighbours=False)
+    assert not without.phase()["converged"], without.phase()
+    errors = _errors(without)
+    assert errors[1] > 0.1 and errors[2] > 0.1, errors
+    # C16 off: robot 3 keeps the gap within which C10 masks nothing at 0.2 m/s, 0.05 + 0.2 / 2
+    without = run_case("c15-star-a-tight", c16_closing_speed=False)
+    assert not without.phase()["converged"], without.phase()
+    assert _gap(without.poses, 3, 0)[-600:].mean() > 0.14
+    assert _errors(without)[3] > 0.1
+
+
+def _errors(run: CaseRun, last_s: float = 30.0) -> np.ndarray:
+    """Each follower's mean e_i / D_i over the last ``last_s`` seconds (NaN for robot 0)."""
+    relations = run.scenario.phases[-1].relations
+    radii = np.array([r.radius for r in run.scenario.robots])
+    errors, scale = follower_errors(run.poses, reference_headings(run.poses[:, :, 2], 0.05), relations, radii)
+    tail = errors[-round(last_s / 0.05) :, 1:] / scale[1:]
+    return np.concatenate([[np.nan], tail.mean(axis=0)])
+
+
+def test_c15_places_the_leaders_co_followers() -> None:
+    # star-a, d = 0.5 m: robot 4, a column behind robot 3, places robots 1 and 2 from robot
+    # 3's relayed place; robot 3's place (-D_3, 0) with the formation heading +x
+    relations = make_star_a(5, 0.5, 0.1)
+    followers = followers_by_leader(relations, dict.fromkeys(range(5), 0.1))
+    d_a, d_b = star_gaps(0.5, 0.1)
+    place = Place(x=-(d_b + 0.2), y=0.0, phi=0.0, v=0.2)
+    leader = LeaderState(x=place.x, y=place.y, phi=0.3, v=0.2, radius=0.1, place=place)
+    places = co_follower_places(leader, 3, followers)
+    centre = d_a + 0.2
+    expected = [(-centre * math.cos(math.pi / 6), side * centre * math.sin(math.pi / 6)) for side in (1, -1)]
+    assert len(places) == 2
+    for (x, y, radius), (ex, ey) in zip(places, expected, strict=True):
+        assert math.isclose(x, ex) and math.isclose(y, ey) and radius == 0.1
+    # robot 3 (a follower of the team leader) has no co-followers to place
+    assert co_follower_places(leader, 0, followers) == []
+
+
+def test_c16_masks_a_leader_closing_at_no_speed() -> None:
+    # a column follower 0.12 m behind its leader, both at 0.2 m/s: C10's gap at v = 0.2 is
+    # 0.15 m, at the closing speed 0 it is g_safe
+    sensors = _sensors()
+    leader = LeaderState(x=0.32, y=0.0, phi=0.0, v=0.2, radius=0.1)
+    ir = np.minimum(predicted_disc_readings(0.0, 0.0, 0.0, 0.1, sensors.offsets, 0.32, 0.0, 0.1), sensors.range_m)
+    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.2, radius=0.1, ir_m=ir, target=None, leader=leader)
+    relation = Relation(robot=1, leader=0, kind="column", d=0.12)
+    corrected = decide(obs, relation, sensors, Params(), 0.0, 0.0)
+    without = decide(obs, relation, sensors, Params().with_overrides({"c16_closing_speed": False}), 0.0, 0.0)
+    assert corrected.regime == "formation" and corrected.masked > 0
+    assert without.regime == "obstacle" and without.masked == 0
