@@ -47,7 +47,7 @@ from deploy.runner import RunResult, default_out, run_metadata, sigterm_exits
 from deploy.scenario import ProcessFault, Scenario, ScenarioError
 from protocol.codec import CodecError, decode, encode
 from protocol.keys import Keys
-from protocol.messages import Control, Event, LinkCommand, Relation, RobotSpec, TeamCommand, Truth, WorldTick
+from protocol.messages import Control, Event, LinkCommand, Relation, RobotSpec, TeamCommand, Truth
 from protocol.transport import free_tcp_endpoint, scheme, zenoh_config
 from protocol.zenoh_bus import ZenohBus
 from recording.paths import claim
@@ -181,9 +181,8 @@ class Supervisor:
         self._config_payload = encode(self.config)
         self.bus.serve(self.keys.run_config(), lambda: self._config_payload)
         self._truth: bytes | None = None  # the latest world/truth (add_robot's free spot)
-        self.bus.subscribe(self.keys.truth(), self._on_truth)
+        self._truths = self.bus.latest(self.keys.truth())  # looked at by wait(), not delivered per tick
         self.bus.watch_liveliness(self.keys.alive("**"), self.watch.on_liveliness)
-        self.bus.subscribe(self.keys.tick(), self._on_tick)
         self.bus.subscribe(self.keys.control(), self.hold.on_control)
 
     @property
@@ -191,12 +190,15 @@ class Supervisor:
         """perf_counter when the world announced the end."""
         return self.hold.ended
 
-    def _on_truth(self, key: str, payload: bytes) -> None:
-        self._truth = payload
-
-    def _on_tick(self, key: str, payload: bytes) -> None:
+    def _take_truth(self) -> None:
+        """The world's latest truth, if one came since the last look: ``tick`` is then the tick
+        the world has begun after it (a truth goes out with the next tick's senses)."""
+        payload = self._truths.take()
+        if payload is None:
+            return
         with contextlib.suppress(CodecError):
-            self.tick = decode(payload, WorldTick).tick
+            self.tick = min(decode(payload, Truth).tick + 1, self.scenario.ticks)
+            self._truth = payload
 
     # --- children -------------------------------------------------------------------
 
@@ -415,6 +417,7 @@ class Supervisor:
         faults = list(self.scenario.process_faults)
         while world.process.poll() is None:
             self.children.check()
+            self._take_truth()
             holding = self.hold.holding
             if holding is not None:
                 self.tick = holding  # the faults' events are stamped with the exact tick

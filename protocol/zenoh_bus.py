@@ -34,6 +34,25 @@ class ZenohSubscription:
             self._subscriber = None
 
 
+class Latest:
+    """The latest payload on a key expression, kept by zenoh (a ring of one) until taken: no
+    Python callback runs per message (what an observer that looks now and then needs)."""
+
+    def __init__(self, subscriber: Any) -> None:
+        self._subscriber = subscriber
+
+    def take(self) -> bytes | None:
+        """The payload that came since the last take (the newest if several), or None."""
+        try:
+            sample = self._subscriber.try_recv()
+        except zenoh.ZError:  # undeclared: the bus is closed
+            return None
+        return None if sample is None else bytes(sample.payload.to_bytes())
+
+    def undeclare(self) -> None:
+        ZenohSubscription(self._subscriber).undeclare()
+
+
 class ZenohBus:
     """A Bus on one zenoh session."""
 
@@ -82,6 +101,12 @@ class ZenohBus:
         subscription = ZenohSubscription(self.session.declare_subscriber(key_expr, deliver))
         self._subscriptions.append(subscription)
         return subscription
+
+    def latest(self, key_expr: str) -> Latest:
+        """Keep only the latest message on ``key_expr``, for ``Latest.take`` (zenoh's RingChannel)."""
+        latest = Latest(self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(1)))
+        self._subscriptions.append(ZenohSubscription(latest._subscriber))
+        return latest
 
     def await_peers(self, count: int, timeout_s: float = 30.0) -> None:
         """Peer mode: wait until this session has a direct link to ``count`` peers.
