@@ -18,6 +18,7 @@ import logging
 import time
 from typing import TypeVar
 
+import msgspec
 import numpy as np
 
 from agents.field import heading_field, phi_grid
@@ -75,6 +76,8 @@ class AgentNode:
         self._diag_every = max(1, round(params.diag_period_s / config.dt))
         self._phi_grid = phi_grid(FIELD_SAMPLES)
         self._sense: Sense | None = None
+        self._told: State | None = None  # the state published for the latest sense
+        self._state_key, self._cmd_key = keys.state(robot_id), keys.cmd(robot_id)
         self._leader_subs: dict[int, Subscription] = {}
         self._synced: object = None  # the state's links the subscriptions were last matched to
         self._subs = [
@@ -185,21 +188,17 @@ class AgentNode:
         self.state = apply_commands(self.state, sense.tick, self.p)
         self._sync_links()
         self._sense = sense
-        self.bus.publish(
-            self.keys.state(self.id),
-            encode(
-                State(
-                    tick=sense.tick,
-                    t_s=sense.t_s,
-                    robot=self.id,
-                    x=sense.x,
-                    y=sense.y,
-                    phi=sense.phi,
-                    v=self.state.v,
-                    place=self.state.place,
-                )
-            ),
+        self._told = State(
+            tick=sense.tick,
+            t_s=sense.t_s,
+            robot=self.id,
+            x=sense.x,
+            y=sense.y,
+            phi=sense.phi,
+            v=self.state.v,
+            place=self.state.place,
         )
+        self.bus.publish(self._state_key, encode(self._told))
         self._try_step()
 
     def on_leader_state(self, key: str, payload: bytes) -> None:
@@ -229,7 +228,8 @@ class AgentNode:
                 self.keys.robot_event(self.id),
                 encode(Event(t_s=sense.t_s, text=diag.event, level="warning", source=f"robot {self.id}")),
             )
-        self.bus.publish(self.keys.cmd(self.id), encode(cmd))
+        # the tick's state rides with the command: the world relays both to the recorder
+        self.bus.publish(self._cmd_key, encode(msgspec.structs.replace(cmd, state=self._told)))
         if self.diagnostics and self._diag_due(sense.tick) and self.bus.has_subscribers(self.keys.diag(self.id)):
             compute_us = (time.perf_counter() - started) * 1e6
             self.bus.publish(self.keys.diag(self.id), encode(self._diag(sense, diag, compute_us)))

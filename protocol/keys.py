@@ -31,16 +31,15 @@ class Keys:
         return f"{self.prefix}/**"
 
     def recorded(self) -> list[str]:
-        """The recorder's subscriptions: every key but ``robot/*/sense`` and ``robot/*/cmd``.
+        """The recorder's subscriptions: every key but ``robot/*/sense``, ``robot/*/cmd`` and
+        ``robot/*/state``.
 
         The world is the one source of the senses and the one sink of the commands,
-        and its ``world/truth`` carries both (see ``Truth``), so the recorder gets one
-        message for those 2N a tick.
+        and its ``world/truth`` carries both (see ``Truth``), the commands with their
+        robots' states of the tick (see ``Cmd``), so the recorder gets one message for
+        those 3N a tick.
         """
-        return [
-            f"{self.prefix}/{part}"
-            for part in ("world/**", "team/**", "run/**", "robot/*/state", "robot/*/diag", "robot/*/event")
-        ]
+        return [f"{self.prefix}/{part}" for part in ("world/**", "team/**", "run/**", "robot/*/diag", "robot/*/event")]
 
     def topic(self, key: str) -> str:
         """The recording's topic of a key: the key without the run's prefix, from ``/``."""

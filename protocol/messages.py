@@ -95,12 +95,18 @@ class State(Message, frozen=True, kw_only=True, tag="state"):
 
 
 class Cmd(Message, frozen=True, kw_only=True, tag="cmd"):
-    """``robot/<id>/cmd``: path velocity (m/s) and turn rate (rad/s) for this tick."""
+    """``robot/<id>/cmd``: path velocity (m/s) and turn rate (rad/s) for this tick.
+
+    ``state``: the ``State`` the robot told its followers this tick, for the recorder: the
+    world relays it inside its ``Truth`` (as it does the command), so no observer needs
+    a subscription to every robot's state (one delivery per robot and tick fewer).
+    """
 
     tick: Tick
     robot: RobotId
     v: Finite
     omega: Finite
+    state: State | None = None
 
 
 FIELD_SAMPLES = 36

@@ -95,8 +95,9 @@ def package_versions() -> dict[str, str]:
 class Recorder:
     """Writes one run to ``path``; subscribe it to ``keys.recorded()`` or call ``on_message``.
 
-    The senses and the commands come inside the world's truth and are written on
-    their own channels (``/robot/<id>/sense``, ``/robot/<id>/cmd``), as if received.
+    The senses and the commands come inside the world's truth, and each command
+    carries its robot's state of the tick; they are written on their own channels
+    (``/robot/<id>/sense``, ``/robot/<id>/cmd``, ``/robot/<id>/state``), as if received.
     """
 
     def __init__(self, path: str | Path, keys: Keys, config: RunConfig, options: RecorderOptions | None = None) -> None:
@@ -114,9 +115,8 @@ class Recorder:
         self.closed = False
         self._flush_every = max(1, round(1.0 / config.dt))
         self._radii = {r.id: r.radius for r in config.robots}
-        self._bundled = {
-            r.id: (keys.topic(keys.sense(r.id)), keys.topic(keys.cmd(r.id))) for r in config.robots
-        }  # the channels of the truth's senses and cmds
+        self._bundled = {r.id: self._bundled_topics(r.id) for r in config.robots}
+        """The channels of the truth's senses, cmds and the states the cmds carry, per robot."""
         self._relations = list(config.relations)
         self._target = config.target
         self._ir: dict[int, list[float]] = {}
@@ -139,6 +139,10 @@ class Recorder:
         )
 
     # --- channels ---------------------------------------------------------------
+
+    def _bundled_topics(self, robot: int) -> tuple[str, str, str]:
+        keys = self.keys
+        return keys.topic(keys.sense(robot)), keys.topic(keys.cmd(robot)), keys.topic(keys.state(robot))
 
     def _channel(
         self, topic: str, schema_name: str, schema_encoding: str, data: bytes, message_encoding: str
@@ -228,7 +232,19 @@ class Recorder:
                     self._record(self._bundled[sense.robot][0], sense)
             for cmd in message.cmds:
                 if cmd.robot in self._bundled:
-                    self._record(self._bundled[cmd.robot][1], cmd)
+                    sense_topic, cmd_topic, state_topic = self._bundled[cmd.robot]
+                    told = cmd.state
+                    if told is not None:  # the state the robot told its followers, relayed
+                        if told.robot == cmd.robot and told.tick == cmd.tick:
+                            self._record(state_topic, told)
+                        else:
+                            self.strays.note(
+                                cmd_topic[1:],
+                                f"the command of tick {cmd.tick} carries robot "
+                                f"{told.robot}'s state of tick {told.tick}",
+                            )
+                        cmd = msgspec.structs.replace(cmd, state=None)
+                    self._record(cmd_topic, cmd)
             self._on_truth(message)
             return
         self._record(topic, message)
@@ -284,10 +300,7 @@ class Recorder:
             self._pending.remove(command)
             for spec in command.joins or []:  # a robot that joins live: its channels and trail
                 self._radii[spec.id] = spec.radius
-                self._bundled[spec.id] = (
-                    self.keys.topic(self.keys.sense(spec.id)),
-                    self.keys.topic(self.keys.cmd(spec.id)),
-                )
+                self._bundled[spec.id] = self._bundled_topics(spec.id)
                 self._trails.setdefault(spec.id, scene.Trail(spec.id, int(TRAIL_S * 2)))
             if command.relations is not None:  # as the agents do: a robot it leaves out keeps its relation
                 merged = {r.robot: r for r in [*self._relations, *command.relations]}

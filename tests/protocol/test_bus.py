@@ -116,8 +116,9 @@ def test_run_keys_and_recorder_subscription() -> None:
     ]
 
 
-def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
-    """Those come inside the world's truth (one message a tick instead of 2N)."""
+def test_the_recorder_hears_every_key_but_the_senses_commands_and_states() -> None:
+    """Those come inside the world's truth, the states inside the commands (one message a
+    tick instead of 3N)."""
     keys = Keys("run1")
     bus = InProcessBus()
     heard: Log = []
@@ -140,7 +141,7 @@ def test_the_recorder_hears_every_key_but_the_senses_and_commands() -> None:
     for key in wire:
         bus.publish(key, key.encode())
     bus.pump()
-    assert [k for _, k, _ in heard] == wire[2:]
+    assert [k for _, k, _ in heard] == wire[3:]
     assert keys.topic(keys.sense(3)) == "/robot/3/sense"
 
 

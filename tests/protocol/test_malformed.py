@@ -100,7 +100,8 @@ def test_a_flood_of_junk_makes_a_few_events_and_every_message_is_counted(tmp_pat
     assert output.links["malformed"] == 3 * sent + sent
     # the world (robot 1's cmd, team commands): a truth counts what came before its tick began
     assert output.truth.truths[-1].malformed == 2 * (sent - per_tick)
-    assert recorder.malformed == 3 * sent  # robot 0's state and diag, the team commands
+    # robot 0's diag, the team commands (the recorder hears no state: those come in the truth)
+    assert recorder.malformed == 2 * sent
     events = [
         m for m in iter_messages(tmp_path / "flood.mcap") if isinstance(m, RecordedMessage) and m.topic == "/events"
     ]
