@@ -97,6 +97,8 @@ class WorldNode:
             bus.subscribe(keys.cmd_all(), self.on_cmd),
             bus.subscribe(keys.team_command(), self.on_command),
         ]
+        self._sense_keys = {rid: keys.sense(rid) for rid in self.ids}  # the keys of every tick, spelled once
+        self._tick_key, self._truth_key = keys.tick(), keys.truth()
         for key in [keys.world_map(), keys.tick(), keys.truth(), *map(keys.sense, self.ids)]:
             bus.advertise(key)  # routes in place before tick 0 (see AgentNode)
 
@@ -156,29 +158,23 @@ class WorldNode:
         # the senses first: they start the tick's critical path; the clock and the truth
         # go to observers only
         senses = []
+        poses, alive = self.poses.tolist(), self.alive.tolist()  # Python floats and bools, listed at once
         for i, rid in enumerate(self.ids):
-            if self.alive[i]:
-                x, y, phi = self.poses[i]
+            if alive[i]:
+                x, y, phi = poses[i]
                 sense = Sense(
-                    tick=self.tick,
-                    t_s=t_s,
-                    robot=rid,
-                    x=float(x),
-                    y=float(y),
-                    phi=float(phi),
-                    ir_m=ir[i].tolist(),
-                    target=self.target,
+                    tick=self.tick, t_s=t_s, robot=rid, x=x, y=y, phi=phi, ir_m=ir[i].tolist(), target=self.target
                 )
-                self.bus.publish(self.keys.sense(rid), encode(sense))
+                self.bus.publish(self._sense_keys[rid], encode(sense))
                 senses.append(sense)
-        self.bus.publish(self.keys.tick(), encode(WorldTick(tick=self.tick, t_s=t_s)))
+        self.bus.publish(self._tick_key, encode(WorldTick(tick=self.tick, t_s=t_s)))
         self._publish_truth()
         self._truth = Truth(
             tick=self.tick,
             t_s=t_s,
             robots=[
-                RobotTruth(id=rid, x=float(p[0]), y=float(p[1]), phi=float(p[2]), v=float(v), alive=bool(a))
-                for rid, p, v, a in zip(self.ids, self.poses, self.v, self.alive, strict=True)
+                RobotTruth(id=rid, x=p[0], y=p[1], phi=p[2], v=v, alive=a)
+                for rid, p, v, a in zip(self.ids, poses, self.v.tolist(), alive, strict=True)
             ],
             contacts=self.contacts,
             malformed=self.malformed.total,
@@ -192,7 +188,7 @@ class WorldNode:
             return
         cmds = sorted((c for c in self._received if c.tick <= truth.tick), key=lambda c: (c.tick, c.robot))
         self._received = [c for c in self._received if c.tick > truth.tick]
-        self.bus.publish(self.keys.truth(), encode(msgspec.structs.replace(truth, cmds=cmds)))
+        self.bus.publish(self._truth_key, encode(msgspec.structs.replace(truth, cmds=cmds)))
         self._truth = None
 
     def finish(self) -> None:
@@ -229,6 +225,7 @@ class WorldNode:
         this world begins."""
         self.ids.append(robot)
         self.index[robot] = len(self.ids) - 1
+        self._sense_keys[robot] = self.keys.sense(robot)
         self.radii = np.append(self.radii, radius)
         self.poses = np.vstack([self.poses, [x, y, phi]])
         self.v, self.omega = np.append(self.v, 0.0), np.append(self.omega, 0.0)
