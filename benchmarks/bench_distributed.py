@@ -13,7 +13,8 @@ Prints, in one run:
 4. PSS of every process during a 16-robot lockstep run;
 5. where a lockstep tick goes (6 and 16 robots, peer mesh and router, recording on): per
    process, CPU microseconds per tick, context switches per tick, messages received and sent
-   per tick, CPU per delivered message; per hop, the messages of a tick and who receives them;
+   per tick, CPU per delivered message, the share of the CPU in zenoh's own threads (the rest
+   in Python's); per hop, the messages of a tick and who receives them;
    the agents' own compute per tick (their diagnostics) against their whole CPU.
 
 Medians over repeats; the machine is shared, so nothing is asserted on times.
@@ -135,6 +136,38 @@ def switches(pid: int) -> int | None:
     return total
 
 
+ZENOH_THREADS = ("rx-", "tx-", "net-", "acc-", "app-")
+"""Name prefixes of zenoh's own (tokio) threads; every other thread of a process runs Python
+(the main thread and zenoh-python's callback threads, which also run the put path)."""
+
+
+def thread_cpu(pid: int) -> dict[int, tuple[bool, float]]:
+    """Each thread of ``pid``: (a zenoh thread, CPU seconds so far)."""
+    threads = {}
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return {}
+    for task in tasks:
+        try:
+            text = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = text[text.index("(") + 1 : text.rindex(")")]
+        fields = text.rsplit(")", 1)[1].split()
+        threads[int(task.name)] = (name.startswith(ZENOH_THREADS), (int(fields[11]) + int(fields[12])) / CLK_TCK)
+    return threads
+
+
+def zenoh_share(base: dict[int, tuple[bool, float]], last: dict[int, tuple[bool, float]]) -> float:
+    """The share of a process's CPU between two ``thread_cpu`` samples spent in zenoh's own threads."""
+    used = {True: 0.0, False: 0.0}
+    for tid, (zenoh_thread, cpu) in last.items():
+        used[zenoh_thread] += cpu - base.get(tid, (zenoh_thread, 0.0))[1]
+    total = used[True] + used[False]
+    return used[True] / total if total > 0 else math.nan
+
+
 def machine_busy_s() -> float:
     """CPU seconds the whole machine has spent busy (all cores, every process), from /proc/stat."""
     fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
@@ -188,6 +221,8 @@ class Watch:
         self.last_cpu: dict[str, float] = {}
         self.base_switches: dict[str, int] = {}
         self.last_switches: dict[str, int] = {}
+        self.base_threads: dict[str, dict[int, tuple[bool, float]]] = {}
+        self.last_threads: dict[str, dict[int, tuple[bool, float]]] = {}
         self.self_cpu: tuple[float, float] = (0.0, 0.0)
         self.machine: tuple[float, float] = (0.0, 0.0)
         self.window: tuple[float, float] = (0.0, 0.0)
@@ -210,6 +245,7 @@ class Watch:
                 self.started = now
                 self.base_cpu = {n: c for n, p in self.pids.items() if (c := cpu_seconds(p)) is not None}
                 self.base_switches = {n: c for n, p in self.pids.items() if (c := switches(p)) is not None}
+                self.base_threads = {n: thread_cpu(p) for n, p in self.pids.items()}
                 self.self_cpu = (time.process_time(), time.process_time())
                 self.machine = (machine_busy_s(), machine_busy_s())
                 self.window = (now, now)
@@ -240,6 +276,9 @@ class Watch:
                         switched = switches(pid)
                         if switched is not None:
                             self.last_switches[name] = switched
+                        threads = thread_cpu(pid)
+                        if threads:
+                            self.last_threads[name] = threads
                         if self.memory:
                             sample = memory_kb(pid)
                             if sample is not None:
@@ -279,6 +318,10 @@ class Watch:
             if name in self.base_cpu
         }
 
+    def zenoh_shares(self) -> dict[str, float]:
+        """Each child's share of its CPU in zenoh's own threads during the run."""
+        return {name: zenoh_share(self.base_threads.get(name, {}), last) for name, last in self.last_threads.items()}
+
     def cores(self) -> dict[str, float]:
         """CPU cores used during the run (first progress call to the world's end), by role."""
         span = self.window[1] - self.window[0]
@@ -307,6 +350,7 @@ class DistRun:
     messages_per_tick: float = math.nan
     cores: dict[str, float] = field(default_factory=dict)
     processes: dict[str, tuple[float, int]] = field(default_factory=dict)  # CPU s, switches
+    zenoh_share: dict[str, float] = field(default_factory=dict)  # per child: CPU share in zenoh's threads
     compute_us: float = math.nan  # the agents' median step compute (their diagnostics)
     received: dict[int, float] = field(default_factory=dict)  # per robot: messages per tick
     memory: dict[str, dict[str, int]] = field(default_factory=dict)
@@ -386,6 +430,7 @@ def distributed(
     if watch.started is not None:
         run.startup_s = watch.started - called
     run.cores, run.memory, run.processes = watch.cores(), watch.peak_memory, watch.per_process()
+    run.zenoh_share = watch.zenoh_shares()
     if run.failure is None:
         recording_facts(out, run)
     with contextlib.suppress(OSError):
@@ -828,10 +873,9 @@ def hops(scenario: Scenario) -> list[tuple[str, str, float]]:
     return [
         ("robot/<i>/sense", "world -> agent i", float(n)),
         ("robot/<i>/state", "agent i -> its followers", float(followers)),
-        ("robot/<i>/state", "agent i -> recorder", float(n)),
-        ("robot/<i>/cmd", "agent i -> world", float(n)),
-        ("world/tick", "world -> recorder, supervisor", 2.0),
-        ("world/truth", "world -> recorder", 1.0),
+        ("robot/<i>/cmd", "agent i -> world (with its state)", float(n)),
+        ("world/tick", "world -> recorder", 1.0),
+        ("world/truth", "world -> recorder, supervisor", 2.0),
         ("robot/<i>/diag", "agent i -> recorder", n / diag_every),
         ("recorder/progress", "recorder -> world", 0.1),
     ]
@@ -841,13 +885,13 @@ def traffic(scenario: Scenario) -> dict[str, tuple[float, float]]:
     """Messages each role receives and sends per tick (per process), from ``hops``."""
     n = len(scenario.robots)
     table = hops(scenario)
-    diag = table[6][2]
+    diag = table[5][2]
     followers = table[1][2]
     return {
         "world": (n + 0.1, n + 2.0),
-        "agent": ((n + followers) / n, (followers + n + n + diag) / n),
-        "recorder": (n + 2.0 + diag, 0.1),
-        "supervisor": (1.0, 0.0),
+        "agent": ((n + followers) / n, (followers + n + diag) / n),
+        "recorder": (2.0 + diag, 0.1),
+        "supervisor": (1.0, 0.0),  # the truth, kept by its session until looked at (no callback)
     }
 
 
@@ -871,6 +915,9 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
     print("tick per process.")
     print("recv/sent: messages per tick per process (agents' recv measured from their diagnostics' counters, the")
     print("rest by design, see the hops below); us/msg: the role's CPU per message it receives or sends.")
+    print("zenoh %: the share of the role's CPU in zenoh's own threads (rx-, tx-, net-, acc-, app-: reading the")
+    print("links, TLS, routing); the rest is in its Python threads (the handlers, msgspec, the world's physics,")
+    print("the recorder's writing, zenoh-python's callback dispatch and the put path of the publisher).")
     for title, scenario, topology, run in runs:
         if run.failure is not None or not run.ticks:
             print(f"{title} {topology}: FAILED ({run.failure})")
@@ -883,7 +930,7 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
         )
         print(
             f"  {'role':10} {'procs':>5} {'CPU us/tick':>11} {'per proc':>9} {'switches':>8} "
-            f"{'recv':>6} {'sent':>6} {'us/msg':>7}"
+            f"{'recv':>6} {'sent':>6} {'us/msg':>7} {'zenoh %':>7}"
         )
         total = 0.0
         for kind in ("world", "agent", "recorder", "supervisor"):
@@ -900,10 +947,12 @@ def print_breakdown(runs: list[tuple[str, Scenario, str, DistRun]]) -> None:
             per_proc = cpu_us / len(mine)
             switched = median(sw for _, sw in mine) / ticks
             switched = switched if switched >= 0 else math.nan  # (a thread that exits takes its count along)
+            shares = [share for name, share in run.zenoh_share.items() if role(name) == kind]
             print(
                 f"  {kind:10} {len(mine):5d} {cpu_us:11,.0f} {per_proc:9,.0f} "
                 f"{switched if kind != 'supervisor' else math.nan:8.1f} {received:6.1f} {sent:6.1f} "
-                f"{per_proc / (received + sent) if received + sent else math.nan:7.0f}"
+                f"{per_proc / (received + sent) if received + sent else math.nan:7.0f} "
+                f"{100 * median(shares) if shares else math.nan:7.0f}"
             )
         print(
             f"  {'all':10} {len(run.processes) + 1:5d} {total:11,.0f}"
