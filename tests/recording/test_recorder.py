@@ -31,7 +31,7 @@ from deploy.runner import run_scenario
 from deploy.scenario import SCENARIO_DIR, Scenario, load_scenario
 from protocol.codec import encode
 from protocol.keys import Keys
-from protocol.messages import Cmd
+from protocol.messages import Cmd, RobotTruth, State, Truth
 from recording.reader import RecordedMessage, iter_messages, read_recording
 from recording.recorder import Recorder
 from recording.recorder_options import RecorderOptions
@@ -449,3 +449,43 @@ def test_a_malformed_payload_is_a_warning_event_not_a_record(tmp_path: Path) -> 
         summary = make_reader(stream).get_summary()
     assert summary is not None and summary.statistics is not None
     assert summary.statistics.message_count == 5
+
+
+def test_the_state_a_command_carries_is_recorded_on_its_robots_channel(tmp_path: Path) -> None:
+    """The truth's commands carry their robots' states: each written on ``/robot/<id>/state``
+    (and the command on its own channel without it); a state of another robot or tick is
+    counted as malformed and not written."""
+    scenario = load_scenario(SCENARIO)
+    keys = Keys("relayed")
+    config = run_config(scenario, keys.run, scenario_params(scenario))
+    path = tmp_path / "relayed.mcap"
+    recorder = Recorder(path, keys, config, RecorderOptions(start_ns=1_000_000_000))
+    own = State(tick=3, t_s=0.15, robot=1, x=1.0, y=2.0, phi=0.5, v=0.2)
+    forged = State(tick=3, t_s=0.15, robot=0, x=9.0, y=9.0, phi=0.0, v=0.0)  # robot 2's command, robot 0's state
+    truth = Truth(
+        tick=3,
+        t_s=0.15,
+        robots=[RobotTruth(id=r, x=0.0, y=0.0, phi=0.0, v=0.0, alive=True) for r in ROBOTS],
+        cmds=[
+            Cmd(tick=3, robot=1, v=0.2, omega=0.1, state=own),
+            Cmd(tick=3, robot=2, v=0.2, omega=0.1, state=forged),
+        ],
+    )
+    recorder.on_message(keys.truth(), encode(truth))
+    recorder.close()
+    assert recorder.malformed == 1
+    messages = {m.topic: m for m in iter_messages(path) if isinstance(m, RecordedMessage)}
+    assert json.loads(messages["/robot/1/state"].data) == {
+        "type": "state",
+        "schema": 1,
+        "tick": 3,
+        "t_s": 0.15,
+        "robot": 1,
+        "x": 1.0,
+        "y": 2.0,
+        "phi": 0.5,
+        "v": 0.2,
+    }
+    assert "/robot/0/state" not in messages and "/robot/2/state" not in messages
+    for robot in (1, 2):
+        assert "state" not in json.loads(messages[f"/robot/{robot}/cmd"].data)
