@@ -98,6 +98,7 @@ class WorldNode:
             bus.subscribe(keys.team_command(), self.on_command),
         ]
         self._sense_keys = {rid: keys.sense(rid) for rid in self.ids}  # the keys of every tick, spelled once
+        self._cmd_keys = {rid: keys.cmd(rid) for rid in self.ids}
         self._tick_key, self._truth_key = keys.tick(), keys.truth()
         for key in [keys.world_map(), keys.tick(), keys.truth(), *map(keys.sense, self.ids)]:
             bus.advertise(key)  # routes in place before tick 0 (see AgentNode)
@@ -113,6 +114,9 @@ class WorldNode:
             self.malformed.note(key, error)
             return
         if cmd.robot not in self.index:
+            return
+        if key != self._cmd_keys[cmd.robot]:  # the access control lets a robot put on its own key only
+            self.malformed.note(key, f"a command for robot {cmd.robot}")
             return
         self._received.append(cmd)
         if cmd.tick == self.tick or (
@@ -225,7 +229,7 @@ class WorldNode:
         this world begins."""
         self.ids.append(robot)
         self.index[robot] = len(self.ids) - 1
-        self._sense_keys[robot] = self.keys.sense(robot)
+        self._sense_keys[robot], self._cmd_keys[robot] = self.keys.sense(robot), self.keys.cmd(robot)
         self.radii = np.append(self.radii, radius)
         self.poses = np.vstack([self.poses, [x, y, phi]])
         self.v, self.omega = np.append(self.v, 0.0), np.append(self.omega, 0.0)

@@ -133,3 +133,22 @@ def test_a_ticks_truth_carries_its_senses_and_commands_and_the_last_waits_for_fi
     world.finish()  # twice: nothing more
     bus.pump()
     assert len(truths) == 2
+
+
+def test_a_command_on_another_robots_key_is_malformed_and_not_applied() -> None:
+    """A robot may put on its own ``cmd`` key only (the access control): a command (and the
+    state it carries) that names another robot there is counted and dropped, not relayed."""
+    bus, keys, world = _world()
+    truths: list[Truth] = []
+    bus.subscribe(keys.truth(), lambda key, payload: truths.append(decode(payload, Truth)))
+    world.begin_tick()
+    bus.pump()
+    bus.publish(keys.cmd(1), encode(Cmd(tick=0, robot=0, v=0.3, omega=1.0)))
+    bus.pump()
+    assert world.malformed.total == 1 and not world.ready()
+    _drive(bus, keys, world, [0, 1])
+    assert world.ready()
+    world.end_tick()
+    world.begin_tick()
+    bus.pump()
+    assert [(c.robot, c.omega) for c in truths[0].cmds] == [(0, 0.0), (1, 0.0)]
