@@ -264,8 +264,12 @@ class Watch:
                 os.kill(pid, signal.SIGTERM)
 
     def _loop(self) -> None:
+        rounds = 0
         while not self.done.wait(self.interval_s):
             now = time.perf_counter()
+            rounds += 1
+            every_thread = rounds % max(1, round(1.0 / self.interval_s)) == 0  # once a second: it reads
+            # every thread's stat file, which costs this (the supervisor's) process
             with self.lock:
                 world = self.pids.get("world")
                 if self.started is not None and world is not None and cpu_seconds(world) is not None:
@@ -276,7 +280,7 @@ class Watch:
                         switched = switches(pid)
                         if switched is not None:
                             self.last_switches[name] = switched
-                        threads = thread_cpu(pid)
+                        threads = thread_cpu(pid) if every_thread else {}
                         if threads:
                             self.last_threads[name] = threads
                         if self.memory:
