@@ -139,14 +139,14 @@ def has_nullable(kind: type) -> bool:
 def _without_none(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _without_none(v) for k, v in value.items() if v is not None}
-    if isinstance(value, list):
+    if isinstance(value, list) and value and isinstance(value[0], (dict, list)):
         return [_without_none(v) for v in value]
-    return value
+    return value  # a message's lists are of one type: one of numbers or strings holds no None
 
 
 def encode(message: Any) -> bytes:
     """``message`` as JSON for its channel: the fields that are None left out."""
     data = msgspec.json.encode(message)
     if b"null" in data and has_nullable(type(message)):
-        data = msgspec.json.encode(_without_none(msgspec.json.decode(data)))
+        data = msgspec.json.encode(_without_none(msgspec.to_builtins(message)))
     return data
