@@ -31,12 +31,14 @@ class Keys:
         return f"{self.prefix}/**"
 
     def recorded(self) -> list[str]:
-        """The recorder's subscriptions: every key but ``robot/*/sense`` and ``robot/*/cmd``.
+        """The recorder's subscriptions: every key but ``robot/*/sense``, ``robot/*/cmd`` and
+        ``robot/*/state``.
 
         The world is the one source of the senses and the one sink of the commands,
-        and its ``world/truth`` carries both (see ``Truth``), so the recorder gets one
-        message for those 2N a tick.  The world's keys are named one by one: the recorder
-        subscribes to ``world/truth`` apart (recording/process.py).
+        and its ``world/truth`` carries both (see ``Truth``), the commands with their
+        robots' states of the tick (see ``Cmd``), so the recorder gets one message for
+        those 3N a tick.  The world's keys are named one by one, so that ``world/truth`` is
+        a subscription of its own, which recovers missed truths (recording/process.py).
         """
         return [
             f"{self.prefix}/{part}"
@@ -47,7 +49,6 @@ class Keys:
                 "world/event",
                 "team/**",
                 "run/**",
-                "robot/*/state",
                 "robot/*/diag",
                 "robot/*/event",
             )
