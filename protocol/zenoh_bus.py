@@ -112,11 +112,8 @@ class ZenohBus:
             sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=heartbeat_s, sporadic_heartbeat=None),
         )
 
-    def subscribe_recovering(self, key_expr: str, callback: Callback) -> ZenohSubscription:
-        """``subscribe`` as zenoh-ext's AdvancedSubscriber: the puts of an ``advertise_cached``
-        publisher that it missed (a gap in their numbers, or a heartbeat past the last one
-        it has) it queries from that publisher's cache, and delivers every put in order;
-        what the cache no longer holds is logged as missed."""
+    def _deliverer(self, callback: Callback) -> Callable[[zenoh.Sample], None]:
+        """zenoh's sample handler for ``callback``: under the bus's lock, never after close."""
 
         def deliver(sample: zenoh.Sample) -> None:
             with self.lock:
@@ -126,6 +123,15 @@ class ZenohBus:
                     callback(str(sample.key_expr), sample.payload.to_bytes())
                 except Exception:  # a node's bug must not kill zenoh's thread silently
                     log.exception("callback on %s failed", sample.key_expr)
+
+        return deliver
+
+    def subscribe_recovering(self, key_expr: str, callback: Callback) -> ZenohSubscription:
+        """``subscribe`` as zenoh-ext's AdvancedSubscriber: the puts of an ``advertise_cached``
+        publisher that it missed (a gap in their numbers, or a heartbeat past the last one
+        it has) it queries from that publisher's cache, and delivers every put in order;
+        what the cache no longer holds is logged as missed."""
+        deliver = self._deliverer(callback)
 
         def missed(miss: zenoh.ext.Miss) -> None:
             log.warning("%s: %d samples missed and not recovered", key_expr, miss.nb)
@@ -153,15 +159,7 @@ class ZenohBus:
         if key_expr in self._recovered:
             return self.subscribe_recovering(key_expr, callback)
 
-        def deliver(sample: zenoh.Sample) -> None:
-            with self.lock:
-                if self._closed:
-                    return
-                try:
-                    callback(str(sample.key_expr), sample.payload.to_bytes())
-                except Exception:  # a node's bug must not kill zenoh's thread silently
-                    log.exception("callback on %s failed", sample.key_expr)
-
+        deliver = self._deliverer(callback)
         subscription = ZenohSubscription(self.session.declare_subscriber(key_expr, deliver))
         self._subscriptions.append(subscription)
         return subscription

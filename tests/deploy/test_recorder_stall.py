@@ -10,11 +10,6 @@ world's cache (zenoh-ext's recovery, world/process.py TRUTH_CACHE).
 
 from __future__ import annotations
 
-import os
-import re
-import signal
-import threading
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,8 +19,8 @@ import pytest
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario
-from deploy.supervisor import Supervisor
 from recording.reader import RecordedMessage, iter_messages, read_recording
+from tests.deploy.freezing import Freezer, run_frozen
 from world.process import RECORDER_WINDOW
 
 pytestmark = pytest.mark.multiprocess
@@ -33,39 +28,6 @@ pytestmark = pytest.mark.multiprocess
 STOP_AT_TICK = 100
 STOPPED_S = 4.0
 """Longer than the 1 s lease of the run's processes, which a silent recorder outlived."""
-
-
-class RecorderFreezer:
-    """SIGSTOP the run's recorder once the world passes STOP_AT_TICK, SIGCONT it STOPPED_S
-    later; the wall clock of the stop and the world's tick just before the resume."""
-
-    def __init__(self) -> None:
-        self.pid: int | None = None
-        self.supervisor: Supervisor | None = None
-        self.stopped_ns = 0
-        self.tick_at_resume = -1
-        self.thread = threading.Thread(target=self._freeze, daemon=True)
-
-    def announce(self, text: str) -> None:
-        match = re.search(r"started recorder \(pid (\d+)\)", text)
-        if match:
-            self.pid = int(match.group(1))
-
-    def progress(self, tick: int, total: int) -> None:
-        if not self.thread.is_alive() and not self.stopped_ns:
-            self.thread.start()
-
-    def _freeze(self) -> None:
-        assert self.pid is not None and self.supervisor is not None
-        while self.supervisor.tick < STOP_AT_TICK:
-            time.sleep(0.001)
-        os.kill(self.pid, signal.SIGSTOP)
-        try:
-            self.stopped_ns = time.time_ns()
-            time.sleep(STOPPED_S)
-            self.tick_at_resume = self.supervisor.tick  # the world's, as its tick messages say
-        finally:
-            os.kill(self.pid, signal.SIGCONT)
 
 
 def _written(path: Path) -> list[tuple[int, int]]:
@@ -81,18 +43,9 @@ def _written(path: Path) -> list[tuple[int, int]]:
 
 def test_a_stopped_recorder_holds_the_world_back_and_loses_no_truth(tmp_path: Path) -> None:
     scenario = replace(load_scenario("fig6-line"), duration_s=60.0)
-    params = scenario_params(scenario)
     out = tmp_path / "lockstep.mcap"
-    out.touch()
-    freezer = RecorderFreezer()
-    supervisor = Supervisor(scenario, params, "lockstep", out, announce=freezer.announce)
-    freezer.supervisor = supervisor
-    try:
-        supervisor.start()
-        supervisor.wait(freezer.progress)
-    finally:
-        supervisor.stop()
-        freezer.thread.join()
+    freezer = Freezer("recorder", STOP_AT_TICK, STOPPED_S)
+    run_frozen(scenario, out, freezer)
     assert freezer.stopped_ns, "the recorder was never stopped"
     written = _written(out)
     assert [tick for tick, _ in written] == list(range(scenario.ticks + 1))
@@ -103,5 +56,5 @@ def test_a_stopped_recorder_holds_the_world_back_and_loses_no_truth(tmp_path: Pa
         freezer.tick_at_resume,
     )
     assert freezer.tick_at_resume < scenario.ticks
-    run_scenario(scenario, params, out=tmp_path / "inprocess.mcap")
+    run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     assert read_recording(tmp_path / "inprocess.mcap").truths == read_recording(out).truths

@@ -9,11 +9,6 @@ robot is ever marked dead.
 
 from __future__ import annotations
 
-import os
-import re
-import signal
-import threading
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,8 +17,8 @@ import pytest
 from deploy.runconfig import scenario_params
 from deploy.runner import run_scenario
 from deploy.scenario import load_scenario
-from deploy.supervisor import Supervisor
 from recording.reader import read_recording
+from tests.deploy.freezing import Freezer, run_frozen
 
 pytestmark = pytest.mark.multiprocess
 
@@ -33,54 +28,15 @@ STOPPED_S = 4.0
 in the world's view."""
 
 
-class WorldFreezer:
-    """SIGSTOP the run's world once it passes STOP_AT_TICK, SIGCONT it STOPPED_S later."""
-
-    def __init__(self) -> None:
-        self.pid: int | None = None
-        self.supervisor: Supervisor | None = None
-        self.stopped_at_tick = -1
-        self.thread = threading.Thread(target=self._freeze, daemon=True)
-
-    def announce(self, text: str) -> None:
-        match = re.search(r"started world \(pid (\d+)\)", text)
-        if match:
-            self.pid = int(match.group(1))
-
-    def progress(self, tick: int, total: int) -> None:
-        if not self.thread.is_alive() and self.stopped_at_tick < 0:
-            self.thread.start()
-
-    def _freeze(self) -> None:
-        assert self.pid is not None and self.supervisor is not None
-        while self.supervisor.tick < STOP_AT_TICK:
-            time.sleep(0.001)
-        os.kill(self.pid, signal.SIGSTOP)
-        try:
-            self.stopped_at_tick = self.supervisor.tick
-            time.sleep(STOPPED_S)
-        finally:
-            os.kill(self.pid, signal.SIGCONT)
-
-
 def test_a_stopped_world_marks_no_robot_dead_and_changes_no_truth(tmp_path: Path) -> None:
     scenario = replace(load_scenario("fig6-line"), duration_s=20.0)
-    params = scenario_params(scenario)
     out = tmp_path / "lockstep.mcap"
-    out.touch()
-    freezer = WorldFreezer()
-    supervisor = Supervisor(scenario, params, "lockstep", out, announce=freezer.announce)
-    freezer.supervisor = supervisor
-    try:
-        supervisor.start()
-        supervisor.wait(freezer.progress)
-    finally:
-        supervisor.stop()
-        freezer.thread.join()
+    freezer = Freezer("world", STOP_AT_TICK, STOPPED_S)
+    run_frozen(scenario, out, freezer)
     assert STOP_AT_TICK <= freezer.stopped_at_tick < scenario.ticks, freezer.stopped_at_tick
     recorded = read_recording(out)
     assert [t.tick for t in recorded.truths] == list(range(scenario.ticks + 1))
     dead = [(t.tick, r.id) for t in recorded.truths for r in t.robots if not r.alive]
     assert not dead, f"robots marked dead (tick, robot): {dead[:8]}"
-    run_scenario(scenario, params, out=tmp_path / "inprocess.mcap")
+    run_scenario(scenario, scenario_params(scenario), out=tmp_path / "inprocess.mcap")
     assert read_recording(tmp_path / "inprocess.mcap").truths == recorded.truths
