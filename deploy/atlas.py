@@ -41,6 +41,8 @@ SMALLEST_TEAM = {"line": 3, "column": 3, "square": 4, "diamond": 4, "star-a": 4,
 RADIUS = 0.1
 V_CRUISE, V_MAX = 0.2, 0.3
 BASE_S, SLACK, PER_LEVEL_S = 20.0, 1.5, 2.0
+FIELD_M = 10.0
+"""obstacles: how far the band of obstacles reaches beyond the start box (m)."""
 
 
 @dataclass(frozen=True)
@@ -176,8 +178,21 @@ def _phase(
     return "\n".join(lines)
 
 
+def crossing_s(x0: float, places: np.ndarray, field_end: float) -> float:
+    """The time the formation laid from robot 0 at x0 takes, at v_cruise, until its last
+    place has passed x = field_end (docs/atlas.md, the obstacles family's deadline)."""
+    behind = x0 - float(places[:, 0].min())
+    return (field_end - x0 + behind) / V_CRUISE
+
+
 def make_case(
-    family: str, index: int, atlas_seed: int, box: float = 4.0, density: float = 0.03, max_team: int = 16
+    family: str,
+    index: int,
+    atlas_seed: int,
+    box: float = 4.0,
+    density: float = 0.03,
+    max_team: int = 16,
+    field: float = FIELD_M,
 ) -> Case:
     """One case of a family, drawn from (atlas_seed, family, index) alone."""
     rng = np.random.default_rng([atlas_seed, FAMILIES.index(family), index])
@@ -211,8 +226,12 @@ def make_case(
             label = f"{formation} turn {math.degrees(turn):+.0f}"
             last_start = round(at, 1)
         if family == "obstacles":
-            reach = V_CRUISE * (last + 10.0) + box
-            circles = _circles(rng, (-box / 2, -box / 2 - 2, reach, box / 2 + 2), density, starts)
+            # a band of obstacles from the start box to `field` beyond it: the team forms
+            # among them, crosses, and holds its formation past the band
+            field_end = box / 2 + field
+            circles = _circles(rng, (-box / 2, -box / 2 - 2, field_end, box / 2 + 2), density, starts)
+            last = round(first + crossing_s(float(starts[0, 0]), places, field_end), 1)
+            phases[0] = _phase(0, last, formation, d)
     else:  # switch, stars: start in formation (a line for stars), then acquire another
         start = "line" if family == "stars" else formation
         start_d = d if family == "switch" else 0.5
@@ -299,10 +318,16 @@ def run_case(
 
 
 def make_atlas(
-    families: Sequence[str], cases: int, atlas_seed: int, box: float = 4.0, density: float = 0.03, max_team: int = 16
+    families: Sequence[str],
+    cases: int,
+    atlas_seed: int,
+    box: float = 4.0,
+    density: float = 0.03,
+    max_team: int = 16,
+    field: float = FIELD_M,
 ) -> list[Case]:
     """``cases`` cases of every family; the same arguments give the same atlas anywhere."""
-    return [make_case(f, i, atlas_seed, box, density, max_team) for f in families for i in range(cases)]
+    return [make_case(f, i, atlas_seed, box, density, max_team, field) for f in families for i in range(cases)]
 
 
 def run_atlas(
@@ -579,7 +604,10 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
         print(f"formations atlas: --max-team {args.max_team} is outside 3..16", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"atlas-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    atlas = make_atlas(args.families, args.cases, args.seed, args.box, args.density, args.max_team)
+    if args.field <= 0:
+        print(f"formations atlas: --field {args.field:g} must be a length above 0 m", file=sys.stderr)
+        return 2
+    atlas = make_atlas(args.families, args.cases, args.seed, args.box, args.density, args.max_team, args.field)
     variants = ["corrected", "literal"] if args.compare else ["corrected"]
     try:
         outcomes = run_atlas(
@@ -598,7 +626,7 @@ def main(args: Any, faults: tuple[FaultRule, ...]) -> int:
     faults_text = ", ".join(f"latency {f.latency:g}, drop {f.drop:g}" for f in faults) or "none"
     header = (
         f"Atlas seed {args.seed}: {args.cases} cases per family, box {args.box:g} m, "
-        f"obstacle density {args.density:g}, teams 3-{args.max_team}; link faults: "
+        f"obstacle density {args.density:g} over {args.field:g} m, teams 3-{args.max_team}; link faults: "
         f"{faults_text}{'; compensated' if args.compensate else ''}."
     )
     paths = write_results(atlas, outcomes, out, header, pictures=not args.no_pictures)

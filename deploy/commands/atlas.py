@@ -35,6 +35,13 @@ def add_parser(sub: Any) -> None:
         metavar="F",
         help="obstacles: fraction of the area covered (default 0.03)",
     )
+    at.add_argument(
+        "--field",
+        type=float,
+        default=10.0,
+        metavar="M",
+        help="obstacles: how far the band of obstacles reaches beyond the start box (default 10 m)",
+    )
     at.add_argument("--max-team", type=int, default=16, metavar="N", help="largest team (default 16)")
     at.add_argument("--compare", action="store_true", help="also run every case --paper-literal")
     at.add_argument("--jobs", type=int, metavar="N", help="parallel runs (default 2)")

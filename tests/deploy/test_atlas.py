@@ -51,6 +51,25 @@ def test_every_formation_and_team_size_appears() -> None:
     assert sum(c.obstacles > 0 for c in cases if c.family == "obstacles") == 60
 
 
+def test_the_obstacle_band_ends_field_metres_past_the_box_and_its_crossing_is_in_the_deadline() -> None:
+    from deploy.atlas import FIELD_M, _places, crossing_s
+
+    for index in range(10):
+        case = make_case("obstacles", index, 2)
+        scenario = parse_scenario(case.text)
+        circles = np.array(scenario.world.circles)
+        assert circles[:, 0].max() <= 2.0 + FIELD_M  # the box is 4 m: nothing past the band
+        assert circles[:, 0].max() > 2.0 + FIELD_M - 2.0, case.name  # and the band reaches its end
+        lead = scenario.robots[0]
+        places = _places(CATALOGUE[case.formation](case.team, case.d, 0.1), lead.x, lead.y, 0.0)
+        crossing = crossing_s(lead.x, places, 2.0 + FIELD_M)
+        # the formation's tail crosses at cruise speed, then forms as from anywhere (docs/atlas.md)
+        assert crossing > FIELD_M / 0.2
+        offsets = np.hypot(*(places - np.array([(r.x, r.y) for r in scenario.robots])).T)[1:]
+        formed = deadline_s(list(offsets), CATALOGUE[case.formation](case.team, case.d, 0.1))
+        assert math.isclose(case.deadline_s, round(formed + crossing, 1), abs_tol=0.11), case.name
+
+
 def test_deadline_grows_with_the_distance_to_the_places_and_the_tree() -> None:
     column = CATALOGUE["column"](4, 0.5, 0.1)
     # 20 s + 1.5 x 2 m / (0.3 - 0.2) m/s + 2 s x 3 levels
@@ -110,3 +129,8 @@ def test_results_table_and_csv(tmp_path: Path) -> None:
 def test_cli_refuses_an_unknown_family(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["atlas", "--families", "free,forest"]) == 2
     assert "unknown family 'forest'" in capsys.readouterr().err
+
+
+def test_cli_refuses_an_empty_obstacle_band(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["atlas", "--families", "obstacles", "--field", "0"]) == 2
+    assert "--field 0 must be a length above 0 m" in capsys.readouterr().err
