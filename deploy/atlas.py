@@ -34,8 +34,8 @@ from protocol.messages import Relation
 FAMILIES = ("free", "switch", "turn", "stars", "obstacles")
 """free: one formation from random poses; switch: from one formation to another;
 turn: the target moves, the team turns; stars: the shapes with a robot inside
-(diamond, both stars, hexagon) from a line start; obstacles: free in a random
-field of circles."""
+(diamond, both stars, hexagon) from a line start; obstacles: free among a random
+band of circles, crossed, and the formation held past it."""
 
 SMALLEST_TEAM = {"line": 3, "column": 3, "square": 4, "diamond": 4, "star-a": 4, "star-b": 4, "hexagon": 6}
 RADIUS = 0.1
