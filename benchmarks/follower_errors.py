@@ -19,16 +19,10 @@ from pathlib import Path
 import numpy as np
 
 import formations
-from agents.formations import CATALOGUE, desired_position
+from agents.formations import CATALOGUE
 from deploy.atlas import FAMILIES, RADIUS, make_case
 from deploy.scenario import parse_scenario
-from recording.metrics import reference_headings
-
-
-def _value(text: str) -> float | bool:
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return float(text)
+from recording.metrics import desired_positions, reference_headings
 
 
 def _rms(values: np.ndarray) -> float:
@@ -61,15 +55,12 @@ def main() -> None:
             continue
         i, j = relation.robot, relation.leader
         scale = relation.d + 2 * RADIUS
-        errors = []
-        for heading in (phibar[window, j], phibar[window, 0]):
-            place = np.array(
-                [
-                    desired_position(relation, x, y, h, RADIUS, RADIUS)
-                    for x, y, h in zip(poses[window, j, 0], poses[window, j, 1], heading, strict=True)
-                ]
-            )
-            errors.append(poses[window, i, :2] - place)
+        # the place from the leader's phibar (the measure's), and from the team leader's
+        team_heading = np.repeat(phibar[window, :1], poses.shape[1], axis=1)
+        errors = [
+            poses[window, i, :2] - desired_positions(poses[window], heading, relation, RADIUS, RADIUS)
+            for heading in (phibar[window], team_heading)
+        ]
         along = errors[0][:, 0] * np.cos(phibar[window, j]) + errors[0][:, 1] * np.sin(phibar[window, j])
         across = -errors[0][:, 0] * np.sin(phibar[window, j]) + errors[0][:, 1] * np.cos(phibar[window, j])
         off = np.degrees(np.angle(np.exp(1j * (phibar[window, j] - phibar[window, 0]))))

@@ -207,6 +207,12 @@ def make_case(
         starts = _random_starts(rng, n, box)
         places = _places(relations, starts[0, 0], starts[0, 1], 0.0)
         first = deadline_s(list(np.hypot(*(places - starts[:, :2]).T)[1:]), relations)
+        if family == "obstacles":
+            # a band of obstacles from the start box to `field` beyond it: the team forms
+            # among them, crosses, and holds its formation past the band
+            field_end = box / 2 + field
+            circles = _circles(rng, (-box / 2, -box / 2 - 2, field_end, box / 2 + 2), density, starts)
+            first = round(first + crossing_s(float(starts[0, 0]), places, field_end), 1)
         team_toml = ["start = [" + ", ".join(f"[{x:.3f}, {y:.3f}, {math.degrees(h):.1f}]" for x, y, h in starts) + "]"]
         phases.append(_phase(0, first, formation, d))
         last_start, last = 0.0, first
@@ -225,13 +231,6 @@ def make_case(
             extent = np.vstack([extent, [[target[0] - behind, target[1]]]])
             label = f"{formation} turn {math.degrees(turn):+.0f}"
             last_start = round(at, 1)
-        if family == "obstacles":
-            # a band of obstacles from the start box to `field` beyond it: the team forms
-            # among them, crosses, and holds its formation past the band
-            field_end = box / 2 + field
-            circles = _circles(rng, (-box / 2, -box / 2 - 2, field_end, box / 2 + 2), density, starts)
-            last = round(first + crossing_s(float(starts[0, 0]), places, field_end), 1)
-            phases[0] = _phase(0, last, formation, d)
     else:  # switch, stars: start in formation (a line for stars), then acquire another
         start = "line" if family == "stars" else formation
         start_d = d if family == "switch" else 0.5
