@@ -142,6 +142,15 @@ def homing(obs: Observation, relation: Relation, j: LeaderState) -> bool:
     return math.hypot(px - obs.x, py - obs.y) > relation.d + obs.radius + j.radius
 
 
+def formation_speed(j: LeaderState, goal: Place | None, gap: float, desired_gap: float, c17: bool) -> float:
+    """The speed eq. 17 feeds forward: v_j, or with C17, while the follower is no nearer
+    its (virtual) leader than its gap, the faster of v_j and the relayed place's speed
+    v_place (C12), so that a start or a slowing is not passed down a column link by link."""
+    if c17 and goal is not None and gap >= desired_gap:
+        return max(j.v, goal.v)
+    return j.v
+
+
 def follower_drive(
     obs: Observation, relation: Relation, j: LeaderState, p: Params, goal: Place | None = None
 ) -> FormationDrive:
@@ -202,7 +211,8 @@ def follower_drive(
             direction = dyn.bearing(obs.x, obs.y, tx, ty)
             rate = dyn.column_rate(obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
-        speed = dyn.column_speed(j.v, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
+        feed = formation_speed(j, goal, d_i, d_desired, p.c17_formation_speed)
+        speed = dyn.column_speed(feed, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
         attractors = ((gain, direction),)
     return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 

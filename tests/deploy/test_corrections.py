@@ -1,4 +1,4 @@
-"""Corrections C1-C16 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C17 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -19,6 +19,7 @@ from agents.controller import (
     co_follower_places,
     decide,
     followers_by_leader,
+    formation_speed,
 )
 from agents.formations import make_star_a, star_gaps
 from agents.params import Params
@@ -259,10 +260,13 @@ def test_c12_c13_column_scattered() -> None:
     corrected = run_case("c12-column-scattered")
     assert corrected.phase()["on_time"], corrected.phase()
     assert corrected.summary["collisions"] == 0
-    for correction in ("c12_relayed_places", "c13_time_to_contact_ahead"):
-        without = run_case("c12-column-scattered", **{correction: False})
-        assert not without.phase()["converged"], (correction, without.phase())
-        assert without.phase()["final_error_m"] > 0.5, correction  # robots metres off their places
+    # C13 off with C17 too: the bunch stands in the obstacle regime and ends metres off; C13 off
+    # alone, C17's feed-forward of the formation's speed drives the bunch on, and it converges
+    for off in ({"c12_relayed_places": False}, {"c13_time_to_contact_ahead": False, "c17_formation_speed": False}):
+        without = run_case("c12-column-scattered", **off)
+        assert not without.phase()["converged"], (off, without.phase())
+        assert without.phase()["final_error_m"] > 0.5, off  # robots metres off their places
+    assert run_case("c12-column-scattered", c13_time_to_contact_ahead=False).phase()["on_time"]
 
 
 def _column_follower(x: float, y: float, place: Place | None) -> tuple[Observation, Relation]:
@@ -400,3 +404,39 @@ def test_c16_masks_a_leader_closing_at_no_speed() -> None:
     without = decide(obs, relation, sensors, Params().with_overrides({"c16_closing_speed": False}), 0.0, 0.0)
     assert corrected.regime == "formation" and corrected.masked > 0
     assert without.regime == "obstacle" and without.masked == 0
+
+
+def _errors_between(run: CaseRun, from_s: float, until_s: float) -> np.ndarray:
+    """Each follower's mean e_i / D_i from ``from_s`` to ``until_s`` (NaN for robot 0)."""
+    relations = run.scenario.phases[-1].relations
+    radii = np.array([r.radius for r in run.scenario.robots])
+    errors, scale = follower_errors(run.poses, reference_headings(run.poses[:, :, 2], 0.05), relations, radii)
+    window = errors[round(from_s / 0.05) : round(until_s / 0.05), 1:] / scale[1:]
+    return np.concatenate([[np.nan], window.mean(axis=0)])
+
+
+def test_c17_column_start_under_link_faults() -> None:
+    # star-a of 13 from rest, latency 5 ticks and 30 % drop: robots 3-12 are a column
+    corrected = run_case("c17-star-a-start")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    with_c17 = _errors_between(corrected, 5.0, 15.0)
+    assert with_c17[12] < 0.1, with_c17
+    # C17 off: the team leader's start reaches the tail link by link, the lag grows down the column
+    without = run_case("c17-star-a-start", c17_formation_speed=False)
+    assert not without.phase()["converged"], without.phase()
+    lag = _errors_between(without, 5.0, 15.0)
+    assert lag[12] > 0.1 and lag[12] > 1.5 * with_c17[12], (lag, with_c17)
+    assert list(lag[6:13]) == sorted(lag[6:13]), lag
+
+
+def test_c17_feeds_the_faster_of_the_leader_and_its_place() -> None:
+    place = Place(x=0.0, y=0.0, phi=0.0, v=0.2)
+    standing = LeaderState(x=0.0, y=0.0, phi=0.0, v=0.0, radius=0.1, place=place)
+    catching_up = LeaderState(x=-0.3, y=0.0, phi=0.0, v=0.28, radius=0.1, place=place)
+    d = 0.5
+    assert formation_speed(standing, place, d, d, True) == 0.2  # a leader's start or slowing is not passed on
+    assert formation_speed(catching_up, place, d, d, True) == 0.28  # nor is a leader left behind
+    assert formation_speed(standing, place, d - 0.01, d, True) == 0.0  # nearer than its gap: v_j
+    assert formation_speed(standing, place, d, d, False) == 0.0  # eq. 17 as written: v_j
+    assert formation_speed(standing, None, d, d, True) == 0.0  # no relayed place (C12 off): v_j
