@@ -100,7 +100,7 @@ class Params:
         True, "C16", "", "C10's unmasked gap to the leader from the closing speed v - v_j, not v"
     )
     c17_formation_speed: bool = _p(
-        True, "C17", "", "eq. 17 fed the faster of v_j and the relayed place's speed (C12), not nearer than D"
+        True, "C17", "", "eq. 17 fed the faster of v_j and the relayed place's speed (C12) while no nearer than its gap"
     )
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
