@@ -365,13 +365,19 @@ def test_c15_c16_star_a_tight() -> None:
     assert _errors(without)[3] > 0.1
 
 
-def _errors(run: CaseRun, last_s: float = 30.0) -> np.ndarray:
-    """Each follower's mean e_i / D_i over the last ``last_s`` seconds (NaN for robot 0)."""
+def _relative_errors(run: CaseRun) -> np.ndarray:
+    """Each follower's e_i / D_i, tick by tick, over the last phase's relations (robot 0's NaN)."""
     relations = run.scenario.phases[-1].relations
     radii = np.array([r.radius for r in run.scenario.robots])
-    errors, scale = follower_errors(run.poses, reference_headings(run.poses[:, :, 2], 0.05), relations, radii)
-    tail = errors[-round(last_s / 0.05) :, 1:] / scale[1:]
-    return np.concatenate([[np.nan], tail.mean(axis=0)])
+    dt = run.scenario.dt
+    errors, scale = follower_errors(run.poses, reference_headings(run.poses[:, :, 2], dt), relations, radii)
+    relative: np.ndarray = errors / scale
+    return relative
+
+
+def _errors(run: CaseRun, last_s: float = 30.0) -> np.ndarray:
+    """Each follower's mean e_i / D_i over the last ``last_s`` seconds (NaN for robot 0)."""
+    return _relative_errors(run)[-round(last_s / run.scenario.dt) :].mean(axis=0)
 
 
 def test_c15_places_the_leaders_co_followers() -> None:
@@ -408,11 +414,8 @@ def test_c16_masks_a_leader_closing_at_no_speed() -> None:
 
 def _errors_between(run: CaseRun, from_s: float, until_s: float) -> np.ndarray:
     """Each follower's mean e_i / D_i from ``from_s`` to ``until_s`` (NaN for robot 0)."""
-    relations = run.scenario.phases[-1].relations
-    radii = np.array([r.radius for r in run.scenario.robots])
-    errors, scale = follower_errors(run.poses, reference_headings(run.poses[:, :, 2], 0.05), relations, radii)
-    window = errors[round(from_s / 0.05) : round(until_s / 0.05), 1:] / scale[1:]
-    return np.concatenate([[np.nan], window.mean(axis=0)])
+    dt = run.scenario.dt
+    return _relative_errors(run)[round(from_s / dt) : round(until_s / dt)].mean(axis=0)
 
 
 def test_c17_column_start_under_link_faults() -> None:
