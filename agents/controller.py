@@ -50,6 +50,8 @@ class Observation:
     ir_m: FloatArray | Sequence[float]
     target: tuple[float, float] | None
     leader: LeaderState | None
+    phibar: float | None = None
+    """C18, the team leader: its travel heading (``step.travel_heading``)."""
 
 
 @dataclass(frozen=True)
@@ -84,16 +86,20 @@ class FormationDrive:
     attractors: tuple[tuple[float, float], ...] = ()
     holds_heading: bool = False
     """The team leader at its target: no heading noise, so that its heading (and with it the
-    formation's desired places) stays put while it stands still; force-lets still turn it."""
+    formation's desired places) stays put while it stands still, or (C18) turns to the heading
+    it travelled with; force-lets still turn it."""
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
     """Team leader: target attractor and min(v_cruise, d_tar/T_2c,tar); on arrival it stops
-    and holds its heading (docs/measures.md)."""
+    and holds its heading (docs/measures.md), with C18 the heading it travelled with."""
     if obs.target is None:
         return FormationDrive(0.0, obs.phi, 0.0, holds_heading=True)
     d_tar = math.hypot(obs.target[0] - obs.x, obs.target[1] - obs.y)
     if d_tar < p.arrive_radius:
+        if p.c18_travel_heading and obs.phibar is not None:  # C18: turn, standing, to phibar
+            rate = dyn.target_rate(obs.phi, obs.phibar, p.lambda_tar)
+            return FormationDrive(rate, obs.phibar, 0.0, ((p.lambda_tar, obs.phibar),), holds_heading=True)
         return FormationDrive(0.0, obs.phi, 0.0, holds_heading=True)
     psi_tar = dyn.bearing(obs.x, obs.y, *obs.target)
     return FormationDrive(

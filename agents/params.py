@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C17 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C18 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ CORRECTIONS = (
     "c15_formation_neighbours",
     "c16_closing_speed",
     "c17_formation_speed",
+    "c18_travel_heading",
 )
 
 
@@ -102,6 +103,12 @@ class Params:
     c17_formation_speed: bool = _p(
         True, "C17", "", "eq. 17 fed the faster of v_j and the relayed place's speed (C12) while no nearer than its gap"
     )
+    c18_travel_heading: bool = _p(
+        True, "C18", "", "the team leader at its target turns to the heading it travelled with"
+    )
+    travel_heading_s: float = _p(
+        3.0, "tau_travel", "s", "C18: the travel heading's low-pass, over v_cruise times this of path"
+    )
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(
@@ -127,6 +134,7 @@ class Params:
             "t2c_obs",
             "t2c_tar",
             "t2c_line",
+            "travel_heading_s",
             "v_max",
             "omega_max",
         ):
@@ -158,7 +166,7 @@ class Params:
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
     def paper_literal(self) -> Params:
-        """The same constants with every correction C1-C17 off (the paper as written)."""
+        """The same constants with every correction C1-C18 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})
 
     def with_overrides(self, overrides: dict[str, float | bool]) -> Params:

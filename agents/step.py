@@ -32,6 +32,7 @@ from agents.formations import relation_after_losses
 from agents.params import Params
 from agents.sensing import SensorModel, sensor_model
 from protocol.faults import FaultRule, LinkStats, schedule_for
+from protocol.geometry import wrap
 from protocol.link import LeaderLink, fresh, silence
 from protocol.messages import Cmd, Place, Relation, RunConfig, Sense, State, TeamCommand
 
@@ -99,6 +100,8 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """The seq of the last team command applied (0: the run's initial formation)."""
     place: Place | None = None
     """This robot's place in formation for its next State (C12; None: its pose)."""
+    phibar: float | None = None
+    """C18, the team leader: its heading low-passed while it moves (``travel_heading``)."""
 
 
 @dataclass(frozen=True)
@@ -296,6 +299,17 @@ def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tupl
     )
 
 
+def travel_heading(phibar: float | None, phi: float, v: float, dt: float, length: float) -> float:
+    """C18: the team leader's heading low-passed over the path it travels, one ``length`` of
+    path for its time constant: phibar_k = phibar_{k-1} + (1 - exp(-v dt / length))
+    wrap(phi_k - phibar_{k-1}); held while it stands (v = 0)."""
+    if phibar is None:
+        return phi
+    if v <= 0.0:
+        return phibar
+    return wrap(phibar + (1.0 - math.exp(-v * dt / length)) * wrap(phi - phibar))
+
+
 def agent_step(
     state: AgentState,
     inputs: StepInputs,
@@ -334,7 +348,16 @@ def agent_step(
             age = tick - message.tick
             leader = leader_state(message, age, p)
     state, event = policy_event(state, effective, p)
-    obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius, sense.ir_m, sense.target, leader)
+    if effective.leader is None and p.params.c18_travel_heading:
+        state = replace(
+            state,
+            phibar=travel_heading(
+                state.phibar, sense.phi, state.v, p.params.dt, p.params.v_cruise * p.params.travel_heading_s
+            ),
+        )
+    elif state.phibar is not None:  # a follower again: a later lead starts from its own heading
+        state = replace(state, phibar=None)
+    obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius, sense.ir_m, sense.target, leader, state.phibar)
     xi_heading, xi_velocity = rng.standard_normal(2)
     decision = decide(
         obs,

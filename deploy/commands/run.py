@@ -93,7 +93,7 @@ def add_parser(sub: Any) -> None:
     run.add_argument("--seed", type=int, help="override the scenario's seed")
     run.add_argument("--duration", type=float, metavar="S", help="override the run's length (s)")
     run.add_argument(
-        "--paper-literal", action="store_true", help="turn the corrections C1-C17 off: the equations exactly as written"
+        "--paper-literal", action="store_true", help="turn the corrections C1-C18 off: the equations exactly as written"
     )
     run.add_argument(
         "--set",

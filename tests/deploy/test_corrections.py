@@ -1,4 +1,4 @@
-"""Corrections C1-C17 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C18 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -24,6 +24,7 @@ from agents.controller import (
 from agents.formations import make_star_a, star_gaps
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
+from agents.step import travel_heading
 from protocol.messages import Place, Relation, SensorSpec
 from recording.metrics import follower_errors, reference_headings
 from tests.conftest import CaseRun, run_case
@@ -443,3 +444,67 @@ def test_c17_feeds_the_faster_of_the_leader_and_its_place() -> None:
     assert formation_speed(standing, place, d - 0.01, d, True) == 0.0  # nearer than its gap: v_j
     assert formation_speed(standing, place, d, d, False) == 0.0  # eq. 17 as written: v_j
     assert formation_speed(standing, None, d, d, True) == 0.0  # no relayed place (C12 off): v_j
+
+
+def _stop_and_path(run: CaseRun) -> tuple[int, float]:
+    """The tick the team leader stops for good, and the direction of its last 2 m of path."""
+    poses = run.poses[:, 0]
+    moving = np.nonzero(np.hypot(*np.diff(poses[:, :2], axis=0).T) > 1e-9)[0]
+    stop = int(moving[-1]) + 1
+    back = next(k for k in range(stop, -1, -1) if math.dist(poses[stop, :2], poses[k, :2]) > 2.0)
+    dx, dy = poses[stop, :2] - poses[back, :2]
+    return stop, math.atan2(dy, dx)
+
+
+def test_c18_column_stops_facing_the_way_it_travelled() -> None:
+    # a column of 6 at d = 0.8 m drives 12 m to its target and stands there: its tail is
+    # 5 m behind the team leader, whose heading at the stop sets every place
+    corrected = run_case("c18-column-arrival")
+    assert corrected.phase()["on_time"], corrected.phase()
+    stop, path = _stop_and_path(corrected)
+    assert stop * corrected.scenario.dt < 75.0  # it stands for the last 5 s at least
+    assert abs(math.degrees(corrected.poses[-1, 0, 2] - path)) < 1.0
+    # C18 off: it holds the heading the noise gave it at the stop, 10 deg off its path, and
+    # the tail, at rest, is out of its place
+    without = run_case("c18-column-arrival", c18_travel_heading=False)
+    assert not without.phase()["converged"], without.phase()
+    _, path_without = _stop_and_path(without)
+    assert abs(math.degrees(without.poses[-1, 0, 2] - path_without)) > 5.0
+    assert without.phase()["final_error_m"] > 2 * corrected.phase()["final_error_m"]
+
+
+def test_c18_travel_heading_is_a_low_pass_over_the_path() -> None:
+    length = 0.6
+    assert travel_heading(None, 0.3, 0.2, 0.05, length) == 0.3  # the first tick: its heading
+    assert travel_heading(0.1, 0.3, 0.0, 0.05, length) == 0.1  # standing: held
+    alpha = 1.0 - math.exp(-0.2 * 0.05 / length)
+    assert math.isclose(travel_heading(0.1, 0.3, 0.2, 0.05, length), 0.1 + alpha * 0.2)
+    # twice the speed, twice the path: the same as two ticks at the speed
+    once = travel_heading(travel_heading(0.1, 0.3, 0.2, 0.05, length), 0.3, 0.2, 0.05, length)
+    assert math.isclose(travel_heading(0.1, 0.3, 0.4, 0.05, length), once)
+    # across +-pi the low-pass takes the short way round
+    assert abs(travel_heading(3.1, -3.1, 0.2, 0.05, length)) > 3.1
+
+
+def test_c18_travel_heading_is_the_team_leaders_only() -> None:
+    from agents.controller import followers_by_leader
+    from agents.step import AgentParams, AgentState, StepInputs, agent_step, follow, receive_liveliness
+    from protocol.messages import Sense, State
+
+    team = {0: Relation(robot=0), 1: Relation(robot=1, leader=0, kind="column", d=0.5)}
+    p = AgentParams(1, {0: 0.1, 1: 0.1}, _sensors(), Params(), 0.05, 1, ())
+    state = follow(AgentState(team=team, followers=followers_by_leader(team.values(), p.radii)), 0, p)
+    ir = [0.8] * 11
+
+    def step(state: AgentState, tick: int) -> AgentState:
+        sense = Sense(tick=tick, t_s=tick * 0.05, robot=1, x=0.0, y=0.0, phi=0.4, ir_m=ir, target=(9.0, 0.0))
+        return agent_step(state, StepInputs(sense), p, np.random.default_rng(tick))[0]
+
+    state, lost = receive_liveliness(state, 0, False, p)  # robot 0 gone: robot 1 leads the team
+    assert lost
+    state = step(state, 0)
+    assert state.phibar == 0.4
+    state, _ = receive_liveliness(state, 0, True, p)  # back, and heard: robot 1 follows again
+    state.links[0].arrive(State(tick=1, t_s=0.05, robot=0, x=0.6, y=0.0, phi=0.0, v=0.0))
+    state = step(state, 1)
+    assert state.phibar is None  # a later lead starts from its own heading, not this one
