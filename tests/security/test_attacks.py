@@ -32,6 +32,7 @@ from recording.reader import RecordedMessage, iter_messages, read_recording
 pytestmark = pytest.mark.multiprocess
 ATTACKER = Path(__file__).with_name("attacker.py")
 SCENARIO = "fig9-diamond-column"
+OUTSIDERS = ("outsider-client", "outsider-peer")
 
 
 def _cmdline(pid: int) -> list[str]:
@@ -45,8 +46,10 @@ def _after(argv: list[str], option: str) -> list[str]:
 class Attack:
     """Started when the supervisor announces the world: attackers from what /proc shows."""
 
-    def __init__(self, tmp: Path, authority: Authority | None, robots: list[int]) -> None:
-        self.tmp, self.authority, self.robots = tmp, authority, robots
+    def __init__(
+        self, tmp: Path, authority: Authority | None, robots: list[int], outsiders: tuple[str, ...] = OUTSIDERS
+    ) -> None:
+        self.tmp, self.authority, self.robots, self.outsiders = tmp, authority, robots, outsiders
         self.attackers: list[tuple[str, subprocess.Popen[bytes], Path]] = []
         self.children: list[int] = []
         self.proc_text: dict[int, bytes] = {}
@@ -70,10 +73,7 @@ class Attack:
             endpoints += _after(argv, "--connect") + _after(argv, "--listen")
         endpoints = list(dict.fromkeys(endpoints))
         self.endpoints = endpoints
-        kinds: list[tuple[str, list[str]]] = [
-            ("outsider-client", ["--mode", "client"]),
-            ("outsider-peer", ["--mode", "peer"]),
-        ]
+        kinds = [(name, ["--mode", name.removeprefix("outsider-")]) for name in self.outsiders]
         if self.authority is not None:  # a valid certificate of another role
             cert, key = issue(self.authority, "robot-3")
             identity = write_identity(self.tmp / "stolen-robot-3", self.authority.cert_pem, cert, key)
@@ -108,12 +108,12 @@ class Attack:
 
 
 def _run_attacked(
-    tmp: Path, secure: bool, mode: str = "lockstep"
+    tmp: Path, secure: bool, mode: str = "lockstep", outsiders: tuple[str, ...] = OUTSIDERS
 ) -> tuple[Path, dict[str, object] | str, Attack, dict[str, dict[str, object]]]:
     """The recording, the summary (or the supervisor's error), the attack, its reports."""
     scenario = load_scenario(SCENARIO)
     authority = new_authority() if secure else None
-    attack = Attack(tmp, authority, [r.id for r in scenario.robots])
+    attack = Attack(tmp, authority, [r.id for r in scenario.robots], outsiders)
     out = tmp / "attacked.mcap"
     outcome: dict[str, object] | str
     try:
@@ -208,8 +208,10 @@ def test_no_key_or_certificate_on_any_command_line_or_environment(tmp_path: Path
 
 
 def test_the_same_attack_changes_an_insecure_run(tmp_path: Path, reference: tuple[Path, dict[str, object]]) -> None:
-    """The control: without security the forgeries land (the check above can fail)."""
-    out, outcome, _, reports = _run_attacked(tmp_path, secure=False)
+    """The control: without security the outsider peer joins and its forgeries land (the check
+    above can fail). It attacks alone: in an insecure run the outsider client's forged RunConfig
+    can make a process exit, and end the run, before the peer has joined."""
+    out, outcome, _, reports = _run_attacked(tmp_path, secure=False, outsiders=("outsider-peer",))
     assert reports["outsider-peer"]["opened"] and int(reports["outsider-peer"]["links"]) > 0, reports  # type: ignore[call-overload]
     if isinstance(outcome, str):  # e.g. an agent took the forged run/config and gave up
         assert "exited with status" in outcome, outcome
