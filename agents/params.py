@@ -165,6 +165,11 @@ class Params:
         """beta_1 of eq. 12: as set, else 1/(3.5 dt) (design.md section 5.1), so it follows dt."""
         return self.beta1 if self.beta1 is not None else 1.0 / (3.5 * self.dt)
 
+    @property
+    def travel_length(self) -> float:
+        """C18: the path over which the travel heading is low-passed, v_cruise x tau_travel."""
+        return self.v_cruise * self.travel_heading_s
+
     def paper_literal(self) -> Params:
         """The same constants with every correction C1-C18 off (the paper as written)."""
         return replace(self, **{name: False for name in CORRECTIONS})

@@ -349,12 +349,8 @@ def agent_step(
             leader = leader_state(message, age, p)
     state, event = policy_event(state, effective, p)
     if effective.leader is None and p.params.c18_travel_heading:
-        state = replace(
-            state,
-            phibar=travel_heading(
-                state.phibar, sense.phi, state.v, p.params.dt, p.params.v_cruise * p.params.travel_heading_s
-            ),
-        )
+        phibar = travel_heading(state.phibar, sense.phi, state.v, p.params.dt, p.params.travel_length)
+        state = replace(state, phibar=phibar)
     elif state.phibar is not None:  # a follower again: a later lead starts from its own heading
         state = replace(state, phibar=None)
     obs = Observation(sense.x, sense.y, sense.phi, state.v, p.radius, sense.ir_m, sense.target, leader, state.phibar)

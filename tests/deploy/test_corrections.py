@@ -24,8 +24,8 @@ from agents.controller import (
 from agents.formations import make_star_a, star_gaps
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
-from agents.step import travel_heading
-from protocol.messages import Place, Relation, SensorSpec
+from agents.step import AgentParams, AgentState, StepInputs, agent_step, follow, receive_liveliness, travel_heading
+from protocol.messages import Place, Relation, Sense, SensorSpec, State
 from recording.metrics import follower_errors, reference_headings
 from tests.conftest import CaseRun, run_case
 
@@ -487,10 +487,6 @@ def test_c18_travel_heading_is_a_low_pass_over_the_path() -> None:
 
 
 def test_c18_travel_heading_is_the_team_leaders_only() -> None:
-    from agents.controller import followers_by_leader
-    from agents.step import AgentParams, AgentState, StepInputs, agent_step, follow, receive_liveliness
-    from protocol.messages import Sense, State
-
     team = {0: Relation(robot=0), 1: Relation(robot=1, leader=0, kind="column", d=0.5)}
     p = AgentParams(1, {0: 0.1, 1: 0.1}, _sensors(), Params(), 0.05, 1, ())
     state = follow(AgentState(team=team, followers=followers_by_leader(team.values(), p.radii)), 0, p)

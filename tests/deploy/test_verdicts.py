@@ -240,18 +240,20 @@ def test_a_standing_team_leader_holds_its_heading() -> None:
         .replace("seed = 1", "seed = 2")
     )
     scenario = parse_scenario(text)
+
+    def leader_poses(overrides: dict[str, float | bool]) -> tuple[np.ndarray, int]:
+        """Robot 0's poses, and the tick it comes within 0.1 m of its target (6, 0)."""
+        poses = deploy.inprocess.run_inprocess(scenario, scenario_params(scenario, overrides=overrides)).truth.poses()
+        return poses[:, 0], int(np.argmax(np.hypot(poses[:, 0, 0] - 6.0, poses[:, 0, 1]) < 0.1))
+
     # C18 off: the heading it arrived with, unchanged to the last digit
-    held = deploy.inprocess.run_inprocess(scenario, scenario_params(scenario, overrides={"c18_travel_heading": False}))
-    poses = held.truth.poses()
-    arrived = int(np.argmax(np.hypot(poses[:, 0, 0] - 6.0, poses[:, 0, 1]) < 0.1))
+    poses, arrived = leader_poses({"c18_travel_heading": False})
     assert 0 < arrived < len(poses) - 400, "the leader reaches its target with a minute to stand"
-    assert np.all(poses[arrived + 1 :, 0, 2] == poses[arrived + 1, 0, 2]), "the standing leader turned"
+    assert np.all(poses[arrived + 1 :, 2] == poses[arrived + 1, 2]), "the standing leader turned"
     # C18 on: it turns to its travel heading (the target lies along +x) and then stands still
-    out = deploy.inprocess.run_inprocess(scenario, scenario_params(scenario))
-    poses = out.truth.poses()
-    arrived = int(np.argmax(np.hypot(poses[:, 0, 0] - 6.0, poses[:, 0, 1]) < 0.1))
+    poses, arrived = leader_poses({})
     assert 0 < arrived < len(poses) - 800, "the leader reaches its target with 40 s to stand"
-    last_20_s = poses[-400:, 0, 2]
+    last_20_s = poses[-400:, 2]
     assert np.ptp(last_20_s) < 1e-6, "the standing leader's heading wanders (noise)"
     assert abs(last_20_s[-1]) < math.radians(1.0), "it stands facing the way it came"
     summary = run_scenario(scenario, scenario_params(scenario), record=False).summary
