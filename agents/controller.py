@@ -36,6 +36,8 @@ class LeaderState:
     v: float
     radius: float
     place: Place | None = None
+    a: float = 0.0
+    """C19: the leader's path acceleration, from its last two States (0: not known)."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,12 @@ def formation_speed(j: LeaderState, goal: Place | None, gap: float, desired_gap:
     return j.v
 
 
+def lead_speed(j: LeaderState, p: Params) -> float:
+    """C19: a_j / c_v, the speed by which eq. 15's lag (1 / c_v) trails a leader that
+    accelerates at a_j; added to eq. 17's v_d, the follower's speed keeps with v_j."""
+    return j.a / p.c_v if p.c19_leader_acceleration else 0.0
+
+
 def follower_drive(
     obs: Observation, relation: Relation, j: LeaderState, p: Params, goal: Place | None = None
 ) -> FormationDrive:
@@ -218,7 +226,7 @@ def follower_drive(
             rate = dyn.column_rate(obs.phi, direction, gain)
         d_i = dyn.gap(obs.x, obs.y, tx, ty, obs.radius, j.radius)
         feed = formation_speed(j, goal, d_i, d_desired, p.c17_formation_speed)
-        speed = dyn.column_speed(feed, d_i, d_desired, p.t2c, p.c5_continuous_column_speed)
+        speed = dyn.column_speed(feed, d_i, d_desired, p.t2c, p.c5_continuous_column_speed) + lead_speed(j, p)
         attractors = ((gain, direction),)
     return FormationDrive(rate, direction, dyn.clamp(speed, p.v_min, p.v_max), attractors)
 

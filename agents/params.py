@@ -34,6 +34,7 @@ CORRECTIONS = (
     "c16_closing_speed",
     "c17_formation_speed",
     "c18_travel_heading",
+    "c19_leader_acceleration",
 )
 
 
@@ -108,6 +109,9 @@ class Params:
     )
     travel_heading_s: float = _p(
         3.0, "tau_travel", "s", "C18: the travel heading's low-pass, over v_cruise times this of path"
+    )
+    c19_leader_acceleration: bool = _p(
+        True, "C19", "", "eq. 17's v_d also leads by a_j / c_v, the leader's acceleration over eq. 15's rate"
     )
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")

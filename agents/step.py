@@ -102,6 +102,8 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """This robot's place in formation for its next State (C12; None: its pose)."""
     phibar: float | None = None
     """C18, the team leader: its heading low-passed while it moves (``travel_heading``)."""
+    leader_speed: tuple[int, int, float, float] | None = None
+    """C19: the leader's last State used (robot, tick, v) and the acceleration it gave."""
 
 
 @dataclass(frozen=True)
@@ -262,8 +264,9 @@ def _watch_silence(state: AgentState, leader: int, message: State | None, tick: 
     )
 
 
-def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
-    """What is known of the leader; with compensation, extrapolated over the message's age."""
+def leader_state(message: State, age_ticks: int, p: AgentParams, a_j: float = 0.0) -> LeaderState:
+    """What is known of the leader; with compensation, extrapolated over the message's age;
+    ``a_j``: its acceleration (C19)."""
     x, y, place = message.x, message.y, message.place
     if p.params.compensate_latency and age_ticks > 0:
         horizon = age_ticks * p.dt
@@ -272,7 +275,7 @@ def leader_state(message: State, age_ticks: int, p: AgentParams) -> LeaderState:
         if place is not None:
             step = place.v * horizon
             place = replace(place, x=place.x + step * math.cos(place.phi), y=place.y + step * math.sin(place.phi))
-    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot], place)
+    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot], place, a_j)
 
 
 def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tuple[AgentState, str | None]:
@@ -297,6 +300,22 @@ def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tupl
     return state, (
         f"robot {robot}: leader {assigned.leader} lost; now follows robot {effective.leader} ({effective.kind})"
     )
+
+
+#: C19: the most ticks between two of a leader's States that still give its acceleration.
+ACCELERATION_TICKS = 10
+
+
+def leader_acceleration(state: AgentState, message: State, dt: float) -> tuple[AgentState, float]:
+    """C19: a_j = (v_k - v_k') / ((k - k') dt) over the leader's last two States k' < k
+    (0 for the first, or across a gap of more than ACCELERATION_TICKS)."""
+    last = state.leader_speed
+    if last is not None and last[0] == message.robot and message.tick <= last[1]:
+        return state, last[3]  # the same State again (or an older one, reordered)
+    a_j = 0.0
+    if last is not None and last[0] == message.robot and message.tick - last[1] <= ACCELERATION_TICKS:
+        a_j = (message.v - last[2]) / ((message.tick - last[1]) * dt)
+    return replace(state, leader_speed=(message.robot, message.tick, message.v, a_j)), a_j
 
 
 def travel_heading(phibar: float | None, phi: float, v: float, dt: float, length: float) -> float:
@@ -345,8 +364,10 @@ def agent_step(
                 return state, None, None
             message = None
         if message is not None:
-            age = tick - message.tick
-            leader = leader_state(message, age, p)
+            age, a_j = tick - message.tick, 0.0
+            if p.params.c19_leader_acceleration:
+                state, a_j = leader_acceleration(state, message, p.dt)
+            leader = leader_state(message, age, p, a_j)
     state, event = policy_event(state, effective, p)
     if effective.leader is None and p.params.c18_travel_heading:
         phibar = travel_heading(state.phibar, sense.phi, state.v, p.params.dt, p.params.travel_length)

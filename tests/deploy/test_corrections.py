@@ -20,11 +20,21 @@ from agents.controller import (
     decide,
     followers_by_leader,
     formation_speed,
+    lead_speed,
 )
 from agents.formations import make_star_a, star_gaps
 from agents.params import Params
 from agents.sensing import predicted_disc_readings, ray_offsets
-from agents.step import AgentParams, AgentState, StepInputs, agent_step, follow, receive_liveliness, travel_heading
+from agents.step import (
+    AgentParams,
+    AgentState,
+    StepInputs,
+    agent_step,
+    follow,
+    leader_acceleration,
+    receive_liveliness,
+    travel_heading,
+)
 from protocol.messages import Place, Relation, Sense, SensorSpec, State
 from recording.metrics import follower_errors, reference_headings
 from tests.conftest import CaseRun, run_case
@@ -261,9 +271,10 @@ def test_c12_c13_column_scattered() -> None:
     corrected = run_case("c12-column-scattered")
     assert corrected.phase()["on_time"], corrected.phase()
     assert corrected.summary["collisions"] == 0
-    # C13 off with C17 too: the bunch stands in the obstacle regime and ends metres off; C13 off
-    # alone, C17's feed-forward of the formation's speed drives the bunch on, and it converges
-    for off in ({"c12_relayed_places": False}, {"c13_time_to_contact_ahead": False, "c17_formation_speed": False}):
+    # C13 off with C17 and C19 too: the bunch stands in the obstacle regime and ends metres off;
+    # C13 off alone, C17's feed-forward of the formation's speed drives the bunch on, and it converges
+    no_c13 = {"c13_time_to_contact_ahead": False, "c17_formation_speed": False, "c19_leader_acceleration": False}
+    for off in ({"c12_relayed_places": False}, no_c13):
         without = run_case("c12-column-scattered", **off)
         assert not without.phase()["converged"], (off, without.phase())
         assert without.phase()["final_error_m"] > 0.5, off  # robots metres off their places
@@ -426,8 +437,9 @@ def test_c17_column_start_under_link_faults() -> None:
     assert corrected.summary["collisions"] == 0
     with_c17 = _errors_between(corrected, 5.0, 15.0)
     assert with_c17[12] < 0.1, with_c17
-    # C17 off: the team leader's start reaches the tail link by link, the lag grows down the column
-    without = run_case("c17-star-a-start", c17_formation_speed=False)
+    # C17 off (C19 too, which also passes a start on at once): the team leader's start reaches
+    # the tail link by link, the lag grows down the column
+    without = run_case("c17-star-a-start", c17_formation_speed=False, c19_leader_acceleration=False)
     assert not without.phase()["converged"], without.phase()
     lag = _errors_between(without, 5.0, 15.0)
     assert lag[12] > 0.1 and lag[12] > 1.5 * with_c17[12], (lag, with_c17)
@@ -504,3 +516,41 @@ def test_c18_travel_heading_is_the_team_leaders_only() -> None:
     state.links[0].arrive(State(tick=1, t_s=0.05, robot=0, x=0.6, y=0.0, phi=0.0, v=0.0))
     state = step(state, 1)
     assert state.phibar is None  # a later lead starts from its own heading, not this one
+
+
+def test_c19_column_stands_at_its_gaps_when_the_team_stops() -> None:
+    # a column of 8 at d = 0.5 m under link faults drives 12 m and stands: without C19 each
+    # follower runs into its gap as the team stops, and standing it cannot back out
+    corrected = run_case("c19-column-settle")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    last = corrected.poses[-1]
+    gaps = np.hypot(*(last[1:, :2] - last[:-1, :2]).T) - 0.2
+    assert np.all(np.abs(gaps - 0.5) < 0.01), gaps
+    without = run_case("c19-column-settle", c19_leader_acceleration=False)
+    assert not without.phase()["converged"], without.phase()
+    last = without.poses[-1]
+    gaps_without = np.hypot(*(last[1:, :2] - last[:-1, :2]).T) - 0.2
+    assert gaps_without.min() < 0.5 - 0.08, gaps_without  # the tail stands 0.1 m into its gap
+    assert np.all(gaps_without < gaps), (gaps_without, gaps)
+
+
+def test_c19_leader_acceleration_from_its_last_two_states() -> None:
+    team = {0: Relation(robot=0), 1: Relation(robot=1, leader=0, kind="column", d=0.5)}
+    state = AgentState(team=team, followers=followers_by_leader(team.values(), {0: 0.1, 1: 0.1}))
+
+    def told(tick: int, v: float, robot: int = 0) -> State:
+        return State(tick=tick, t_s=tick * 0.05, robot=robot, x=0.0, y=0.0, phi=0.0, v=v)
+
+    state, a_j = leader_acceleration(state, told(10, 0.2), 0.05)
+    assert a_j == 0.0  # the first State: not known
+    state, a_j = leader_acceleration(state, told(13, 0.17), 0.05)  # two dropped between
+    assert a_j == pytest.approx(-0.03 / (3 * 0.05))
+    assert leader_acceleration(state, told(13, 0.17), 0.05)[1] == a_j  # the same State again
+    assert leader_acceleration(state, told(12, 0.18), 0.05) == (state, a_j)  # an older one, reordered
+    assert leader_acceleration(state, told(30, 0.1), 0.05)[1] == 0.0  # across a gap of 17 ticks
+    assert leader_acceleration(state, told(14, 0.1, robot=2), 0.05)[1] == 0.0  # another leader
+    # eqs. 17-18 lead by a_j / c_v, and not at all with C19 off
+    j = LeaderState(x=1.0, y=0.0, phi=0.0, v=0.17, radius=0.1, a=-0.2)
+    assert lead_speed(j, Params()) == pytest.approx(-0.2 / Params().c_v)
+    assert lead_speed(j, Params(c19_leader_acceleration=False)) == 0.0
