@@ -554,3 +554,33 @@ def test_c19_leader_acceleration_from_its_last_two_states() -> None:
     j = LeaderState(x=1.0, y=0.0, phi=0.0, v=0.17, radius=0.1, a=-0.2)
     assert lead_speed(j, Params()) == pytest.approx(-0.2 / Params().c_v)
     assert lead_speed(j, Params(c19_leader_acceleration=False)) == 0.0
+
+
+def test_c20_robots_closing_head_on_stop_short() -> None:
+    # atlas turn case 76's start: robots 7 and 14 close head-on at 0.26 m/s each, both in
+    # the obstacle regime; eq. 15 alone slows them too late and they touch at 8.0 s
+    corrected = run_case("c20-square-start")
+    assert corrected.summary["collisions"] == 0
+    assert corrected.summary["min_separation_m"] > 0.01
+    without = run_case("c20-square-start", c20_brake=False)
+    assert without.summary["collisions"] > 0
+
+
+def test_c20_brakes_at_once_in_the_obstacle_regime() -> None:
+    # an obstruction 0.1 m dead ahead at 0.26 m/s: C20 cuts the speed at once to
+    # c_v (0.1 - g_stop) / 2; eq. 15 alone takes it down by dt c_v (v - v_d) a tick
+    ir = np.full(11, 0.8)
+    ir[5] = 0.1
+    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir, target=(9.0, 0.0), leader=None)
+    p = Params()
+    braked = decide(obs, Relation(robot=0), _sensors(), p, 0.0, 0.0)
+    assert braked.regime == "obstacle"
+    assert braked.v_next == pytest.approx(p.c_v * (0.1 - p.stop_gap) / 2)
+    lagged = decide(obs, Relation(robot=0), _sensors(), Params(c20_brake=False), 0.0, 0.0)
+    assert lagged.v_next == pytest.approx(0.26 + p.dt * p.c_v * (lagged.v_d - 0.26))
+    assert lagged.v_next > 2 * braked.v_next
+    # nothing in the way: C20 does not act
+    clear = Observation(
+        x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=np.full(11, 0.8), target=(9.0, 0.0), leader=None
+    )
+    assert decide(clear, Relation(robot=0), _sensors(), p, 0.0, 0.0).v_next > 0.2
