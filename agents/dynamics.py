@@ -268,9 +268,8 @@ def safety_ramp(d_min: float, g_stop: float, g_safe: float) -> float:
 
 def brake_speed(d_near: float, g_stop: float, c_v: float) -> float:
     """Correction C20: the fastest speed from which eq. 15's first-order decay, at rate c_v,
-    stops within half the gap left above g_stop: c_v max(d_near - g_stop, 0) / 2 (half, so
-    that two robots closing head-on both stop short)."""
-    return c_v * max(d_near - g_stop, 0.0) / 2.0
+    stops within the gap left above g_stop: c_v max(d_near - g_stop, 0)."""
+    return c_v * max(d_near - g_stop, 0.0)
 
 
 def column_speed(v_j: float, d_i: float, d_desired: float, t2c: float, continuous: bool = True) -> float:

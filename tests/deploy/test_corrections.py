@@ -568,17 +568,17 @@ def test_c20_robots_closing_head_on_stop_short() -> None:
 
 def test_c20_brakes_at_once_in_the_obstacle_regime() -> None:
     # an obstruction 0.1 m dead ahead at 0.26 m/s: C20 cuts the speed at once to
-    # c_v (0.1 - g_stop) / 2; eq. 15 alone takes it down by dt c_v (v - v_d) a tick
+    # c_v (0.1 - g_stop); eq. 15 alone takes it down by dt c_v (v - v_d) a tick
     ir = np.full(11, 0.8)
     ir[5] = 0.1
     obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir, target=(9.0, 0.0), leader=None)
     p = Params()
     braked = decide(obs, Relation(robot=0), _sensors(), p, 0.0, 0.0)
     assert braked.regime == "obstacle"
-    assert braked.v_next == pytest.approx(p.c_v * (0.1 - p.stop_gap) / 2)
+    assert braked.v_next == pytest.approx(p.c_v * (0.1 - p.stop_gap))
     lagged = decide(obs, Relation(robot=0), _sensors(), Params(c20_brake=False), 0.0, 0.0)
     assert lagged.v_next == pytest.approx(0.26 + p.dt * p.c_v * (lagged.v_d - 0.26))
-    assert lagged.v_next > 2 * braked.v_next
+    assert lagged.v_next > braked.v_next + 0.05
     # nothing in the way: C20 does not act
     clear = Observation(
         x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=np.full(11, 0.8), target=(9.0, 0.0), leader=None
