@@ -452,7 +452,7 @@ def decide(
     v_next += math.sqrt(p.q_velocity * p.dt) * xi_velocity
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
     if obstructed and p.c20_brake:  # C20: no faster than it can stop from, at once, not by eq. 15
-        v_next = min(v_next, max(p.v_min, dyn.brake_speed(d_near, p.stop_gap, p.c_v)))
+        v_next = min(v_next, max(p.v_min, dyn.brake_speed(d_min, p.stop_gap, p.c_v)))
     return Decision(
         omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets), place
     )

@@ -266,10 +266,11 @@ def safety_ramp(d_min: float, g_stop: float, g_safe: float) -> float:
     return clamp((d_min - g_stop) / (g_safe - g_stop), 0.0, 1.0)
 
 
-def brake_speed(d_near: float, g_stop: float, c_v: float) -> float:
+def brake_speed(d_min: float, g_stop: float, c_v: float) -> float:
     """Correction C20: the fastest speed from which eq. 15's first-order decay, at rate c_v,
-    stops within the gap left above g_stop: c_v max(d_near - g_stop, 0)."""
-    return c_v * max(d_near - g_stop, 0.0)
+    stops within the gap d_min (eq. 16's, the nearest obstruction ahead) left above g_stop:
+    c_v max(d_min - g_stop, 0)."""
+    return c_v * max(d_min - g_stop, 0.0)
 
 
 def column_speed(v_j: float, d_i: float, d_desired: float, t2c: float, continuous: bool = True) -> float:

@@ -114,7 +114,7 @@ class Params:
     c19_leader_acceleration: bool = _p(
         True, "C19", "", "eq. 17's v_d also leads by a_j / c_v, the leader's acceleration over eq. 15's rate"
     )
-    c20_brake: bool = _p(True, "C20", "", "in the obstacle regime the speed is cut at once to c_v (d_near - g_stop)")
+    c20_brake: bool = _p(True, "C20", "", "in the obstacle regime the speed is cut at once to c_v (d_min - g_stop)")
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(

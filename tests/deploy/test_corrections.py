@@ -579,6 +579,15 @@ def test_c20_brakes_at_once_in_the_obstacle_regime() -> None:
     lagged = decide(obs, Relation(robot=0), _sensors(), Params(c20_brake=False), 0.0, 0.0)
     assert lagged.v_next == pytest.approx(0.26 + p.dt * p.c_v * (lagged.v_d - 0.26))
     assert lagged.v_next > braked.v_next + 0.05
+    # a team-mate beside it (zeta = -90 deg) nearer than the obstruction ahead: the cap is from
+    # what lies ahead (eq. 16's d_min), so a robot passing beside another is not held back
+    ir_beside = np.full(11, 0.8)
+    ir_beside[0], ir_beside[5] = 0.03, 0.3
+    beside = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir_beside, target=(9.0, 0.0), leader=None)
+    passing = decide(beside, Relation(robot=0), _sensors(), p, 0.0, 0.0)
+    assert passing.regime == "obstacle"
+    assert passing.v_next == pytest.approx(min(p.c_v * (0.3 - p.stop_gap), 0.26 + p.dt * p.c_v * (passing.v_d - 0.26)))
+    assert passing.v_next > 0.2
     # nothing in the way: C20 does not act
     clear = Observation(
         x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=np.full(11, 0.8), target=(9.0, 0.0), leader=None
