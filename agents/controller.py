@@ -87,9 +87,10 @@ class FormationDrive:
     speed: float
     attractors: tuple[tuple[float, float], ...] = ()
     holds_heading: bool = False
-    """The team leader at its target: no heading noise, so that its heading (and with it the
-    formation's desired places) stays put while it stands still, or (C18) turns to the heading
-    it travelled with; force-lets still turn it."""
+    """The team leader at its target, or a line follower at its place while the formation
+    stands (C21): no heading noise, so that its heading (and with it the formation's desired
+    places) stays put while it stands still, or turns to the heading it travelled with (C18)
+    or square to its leader (C21); force-lets still turn it."""
 
 
 def target_drive(obs: Observation, p: Params) -> FormationDrive:
@@ -165,6 +166,13 @@ def lead_speed(j: LeaderState, p: Params) -> float:
     return j.a / p.c_v if p.c19_leader_acceleration else 0.0
 
 
+def standing_drive(obs: Observation, psi_d: float, speed: float, gain: float) -> FormationDrive:
+    """C21: a line follower standing at its place while the formation stands turns to eq. 3's
+    psi_d, square to the bearing of its leader (-k sin(phi - psi_d), eq. 6's form), without
+    heading noise, as the team leader does at its target (C18); its speed stays eq. 18's."""
+    return FormationDrive(dyn.column_rate(obs.phi, psi_d, gain), psi_d, speed, ((gain, psi_d),), holds_heading=True)
+
+
 def follower_drive(
     obs: Observation, relation: Relation, j: LeaderState, p: Params, goal: Place | None = None
 ) -> FormationDrive:
@@ -178,9 +186,8 @@ def follower_drive(
         rate = dyn.line_rate(
             obs.phi, psi_ij, d_ij, relation.d, relation.side, p.k_line, p.delta_psi, p.mu, p.c4_line_side
         )
-        psi_approach, psi_divert = dyn.line_attractor_directions(
-            dyn.line_desired_direction(psi_ij, relation.side), p.delta_psi, relation.side, p.c4_line_side
-        )
+        psi_d = dyn.line_desired_direction(psi_ij, relation.side)
+        psi_approach, psi_divert = dyn.line_attractor_directions(psi_d, p.delta_psi, relation.side, p.c4_line_side)
         k_app = dyn.approach_strength(d_ij, relation.d, p.mu)
         k_div = dyn.divert_strength(d_ij, relation.d, p.mu)
         direction = dyn.line_resultant_attractor(
@@ -190,8 +197,11 @@ def follower_drive(
         track = goal.phi if p.c14_lag_along_formation and goal is not None else j.phi
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, track)
         speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
+        far = homing(obs, relation, j)
         attractors: tuple[tuple[float, float], ...] = ((p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
-        if p.c9_line_homing and homing(obs, relation, j):
+        if p.c21_stand_beside and goal is not None and max(goal.v, speed) < p.stand_speed and not far:
+            return standing_drive(obs, psi_d, dyn.clamp(speed, p.v_min, p.v_max), p.k_line)
+        if p.c9_line_homing and far:
             centre = relation.d + obs.radius + j.radius
             if goal is not None:  # C12: the place relayed down the chain
                 px, py = goal.x, goal.y

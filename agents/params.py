@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C18 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C21 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ CORRECTIONS = (
     "c18_travel_heading",
     "c19_leader_acceleration",
     "c20_brake",
+    "c21_stand_beside",
 )
 
 
@@ -115,6 +116,10 @@ class Params:
         True, "C19", "", "eq. 17's v_d also leads by a_j / c_v, the leader's acceleration over eq. 15's rate"
     )
     c20_brake: bool = _p(True, "C20", "", "in the obstacle regime the speed is cut at once to c_v (d_min - g_stop)")
+    c21_stand_beside: bool = _p(
+        True, "C21", "", "a line follower standing at its place as the formation stands faces eq. 3's psi_d, noiseless"
+    )
+    stand_speed: float = _p(0.005, "v_stand", "m/s", "C21: a relayed place, and eq. 18's v_d, slower than this stand")
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")
     stop_gap: float = _p(0.01, "g_stop", "m", "C10: eq. 16's speed falls linearly from g_safe to 0 at this gap")
     place_tolerance: float = _p(

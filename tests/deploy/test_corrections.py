@@ -1,4 +1,4 @@
-"""Corrections C1-C18 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C21 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -21,6 +21,7 @@ from agents.controller import (
     followers_by_leader,
     formation_speed,
     lead_speed,
+    standing_drive,
 )
 from agents.formations import make_star_a, star_gaps
 from agents.params import Params
@@ -593,3 +594,52 @@ def test_c20_brakes_at_once_in_the_obstacle_regime() -> None:
         x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=np.full(11, 0.8), target=(9.0, 0.0), leader=None
     )
     assert decide(clear, Relation(robot=0), _sensors(), p, 0.0, 0.0).v_next > 0.2
+
+
+def _off_square(run: CaseRun) -> np.ndarray:
+    """How far (deg) each follower of a line (robot i on robot i - 1's left) stands turned off
+    eq. 3's psi_d at the run's end, the bearing of its leader plus 90 deg (NaN for robot 0)."""
+    last = run.poses[-1]
+    off = np.full(len(last), np.nan)
+    dx, dy = (last[:-1, :2] - last[1:, :2]).T
+    off[1:] = np.degrees(np.abs((last[1:, 2] - np.arctan2(dy, dx) - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi))
+    return off
+
+
+def test_c21_line_stands_square_to_its_leaders_when_the_team_stops() -> None:
+    # a line of 8 at d = 0.5 m drives 12 m and stands: without C21 each follower stands turned
+    # by eq. 2's approach and divert attractors (their weights answer a gap error of mm) and by
+    # heading noise, and its own follower's place is laid out turned with it
+    corrected = run_case("c21-line-stand")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    assert np.all(_off_square(corrected)[1:] < 0.5), _off_square(corrected)
+    without = run_case("c21-line-stand", c21_stand_beside=False)
+    assert not without.phase()["converged"], without.phase()
+    assert np.max(_off_square(without)[1:]) > 3.0, _off_square(without)
+
+
+def _line_follower(v: float) -> tuple[Observation, Relation]:
+    # robot 1 stands 0.05 m ahead of its place D = 0.7 m on its leader's left, both heading +x
+    # at v, and so does the leader's place (its pose, C12)
+    leader = LeaderState(x=0.0, y=0.0, phi=0.0, v=v, radius=0.1, place=Place(x=0.0, y=0.0, phi=0.0, v=v))
+    obs = Observation(x=0.05, y=0.7, phi=0.0, v=v, radius=0.1, ir_m=np.full(11, 0.8), target=None, leader=leader)
+    return obs, Relation(robot=1, leader=0, kind="line", d=0.5, side=1)
+
+
+def test_c21_faces_square_to_its_leader_while_the_formation_stands() -> None:
+    obs, relation = _line_follower(0.0)
+    p = Params()
+    psi_d = math.atan2(-0.7, -0.05) + math.pi / 2  # eq. 3: the bearing of the leader plus 90 deg
+    drive = standing_drive(obs, psi_d, 0.0, p.k_line)
+    assert drive.holds_heading and drive.attractors == ((p.k_line, psi_d),)
+    assert drive.rate == pytest.approx(p.k_line * math.sin(psi_d))  # turns right, to -4.1 deg
+    standing = decide(obs, relation, _sensors(), p, 1.0, 0.0)
+    assert standing.attractors == ((p.k_line, pytest.approx(psi_d)),)
+    assert standing.omega == pytest.approx(p.k_line * math.sin(psi_d))  # no heading noise
+    # a formation that moves, or C21 off: eq. 2's approach and divert attractors, and noise
+    moving, _ = _line_follower(0.2)
+    for mover, params in ((moving, p), (obs, p.with_overrides({"c21_stand_beside": False}))):
+        decision = decide(mover, relation, _sensors(), params, 1.0, 0.0)
+        assert len(decision.attractors) == 2
+        assert decision.omega != pytest.approx(decision.phi_dot)
