@@ -426,6 +426,7 @@ def decide(
     phi, radius, beta_1, beta_2, delta_zeta = obs.phi, obs.radius, p.beta_1, p.beta2, sensors.sector_width
     c10, c13, psi_formation = p.c10_safety_gap, p.c13_time_to_contact_ahead, drive.direction
     c15, g_safe = p.c15_formation_neighbours, p.safety_gap
+    c22, g_stop, v_toward = p.c22_brake_all_round, p.stop_gap, math.inf
     for s in sensed:
         d_s, zeta_s = float(obs.ir_m[s]), sensors.zeta_s[s]
         psi_s = phi + zeta_s
@@ -446,6 +447,8 @@ def decide(
             d_min = d_s
         if d_s < d_near:
             d_near = d_s
+        if c22 and (cos_s := math.cos(zeta_s)) > 0.0:  # C22: C20 along the ray to every return
+            v_toward = min(v_toward, dyn.brake_speed(d_s, g_stop, p.c_v) / cos_s)
 
     phi_dot = f_obstacles + drive.rate
     noise = 0.0 if drive.holds_heading else dyn.heading_noise(p.q_heading, p.dt, xi_heading) / p.dt
@@ -463,6 +466,8 @@ def decide(
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
     if obstructed and p.c20_brake:  # C20: no faster than it can stop from, at once, not by eq. 15
         v_next = min(v_next, max(p.v_min, dyn.brake_speed(d_min, p.stop_gap, p.c_v)))
+    if v_toward < v_next:  # C22
+        v_next = max(p.v_min, v_toward)
     return Decision(
         omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets), place
     )

@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C21 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C22 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ CORRECTIONS = (
     "c19_leader_acceleration",
     "c20_brake",
     "c21_stand_beside",
+    "c22_brake_all_round",
 )
 
 
@@ -118,6 +119,9 @@ class Params:
     c20_brake: bool = _p(True, "C20", "", "in the obstacle regime the speed is cut at once to c_v (d_min - g_stop)")
     c21_stand_beside: bool = _p(
         True, "C21", "", "a line follower standing at its place as the formation stands faces eq. 3's psi_d, noiseless"
+    )
+    c22_brake_all_round: bool = _p(
+        True, "C22", "", "C20 for every return: the speed toward it, v cos(zeta_s), no more than c_v (d_s - g_stop)"
     )
     stand_speed: float = _p(0.005, "v_stand", "m/s", "C21: a relayed place, and eq. 18's v_d, slower than this stand")
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")

@@ -1,4 +1,4 @@
-"""Corrections C1-C21 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C22 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -234,8 +234,9 @@ def test_c10_safety_gap() -> None:
 
 
 def test_c11_pass_behind() -> None:
-    # C12 (robot 4 homes on the place relayed from robot 3's place) also avoids this lock
-    without = run_case("c11-line-lock", c11_pass_behind=False, c12_relayed_places=False)
+    # C12 (robot 4 homes on the place relayed from robot 3's place) also avoids this lock, and
+    # C22 slows the locked pair (it does not converge either way, 1.3 m off with C22)
+    without = run_case("c11-line-lock", c11_pass_behind=False, c12_relayed_places=False, c22_brake_all_round=False)
     assert not without.phase()["converged"], without.phase()
     assert without.phase()["final_error_m"] > 5.0  # robots 3 and 4 drive off locked side by side
     corrected = run_case("c11-line-lock")
@@ -563,7 +564,8 @@ def test_c20_robots_closing_head_on_stop_short() -> None:
     corrected = run_case("c20-square-start")
     assert corrected.summary["collisions"] == 0
     assert corrected.summary["min_separation_m"] > 0.01
-    without = run_case("c20-square-start", c20_brake=False)
+    # C22 (the same cap along the ray to every return) also stops them short
+    without = run_case("c20-square-start", c20_brake=False, c22_brake_all_round=False)
     assert without.summary["collisions"] > 0
 
 
@@ -577,7 +579,7 @@ def test_c20_brakes_at_once_in_the_obstacle_regime() -> None:
     braked = decide(obs, Relation(robot=0), _sensors(), p, 0.0, 0.0)
     assert braked.regime == "obstacle"
     assert braked.v_next == pytest.approx(p.c_v * (0.1 - p.stop_gap))
-    lagged = decide(obs, Relation(robot=0), _sensors(), Params(c20_brake=False), 0.0, 0.0)
+    lagged = decide(obs, Relation(robot=0), _sensors(), Params(c20_brake=False, c22_brake_all_round=False), 0.0, 0.0)
     assert lagged.v_next == pytest.approx(0.26 + p.dt * p.c_v * (lagged.v_d - 0.26))
     assert lagged.v_next > braked.v_next + 0.05
     # a team-mate beside it (zeta = -90 deg) nearer than the obstruction ahead: the cap is from
@@ -635,7 +637,8 @@ def test_c21_faces_square_to_its_leader_while_the_formation_stands() -> None:
     assert drive.holds_heading and drive.attractors == ((p.k_line, psi_d),)
     assert drive.rate == pytest.approx(p.k_line * math.sin(psi_d))  # turns right, to -4.1 deg
     standing = decide(obs, relation, _sensors(), p, 1.0, 0.0)
-    assert standing.attractors == ((p.k_line, pytest.approx(psi_d)),)
+    ((gain, direction),) = standing.attractors
+    assert gain == p.k_line and direction == pytest.approx(psi_d)
     assert standing.omega == pytest.approx(p.k_line * math.sin(psi_d))  # no heading noise
     # a formation that moves, or C21 off: eq. 2's approach and divert attractors, and noise
     moving, _ = _line_follower(0.2)
@@ -643,3 +646,33 @@ def test_c21_faces_square_to_its_leader_while_the_formation_stands() -> None:
         decision = decide(mover, relation, _sensors(), params, 1.0, 0.0)
         assert len(decision.attractors) == 2
         assert decision.omega != pytest.approx(decision.phi_dot)
+
+
+def test_c22_robot_beside_another_stays_off_it() -> None:
+    # atlas obstacles case 98's start under link faults: robot 1 stands wedged beside robot 7;
+    # nothing lies ahead (eq. 16 and C20 see no obstruction) and it drives on into 7's side
+    without = run_case("c22-square-obstacles", c22_brake_all_round=False)
+    assert without.summary["collisions"] >= 1, without.summary["collisions"]
+    corrected = run_case("c22-square-obstacles")
+    assert corrected.summary["collisions"] == 0
+    assert corrected.summary["min_separation_m"] > 0.0
+
+
+def test_c22_caps_the_speed_toward_every_return() -> None:
+    # a return 0.03 m off at zeta = -72 deg (sensor 1), none ahead: not the obstacle regime,
+    # so C20 does not act; C22 caps v cos(zeta) at c_v (0.03 - g_stop)
+    ir = np.full(11, 0.8)
+    ir[1] = 0.03
+    obs = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir, target=(9.0, 0.0), leader=None)
+    sensors, p = _sensors(), Params()
+    capped = decide(obs, Relation(robot=0), sensors, p, 0.0, 0.0)
+    assert capped.regime == "leader"
+    assert capped.v_next == pytest.approx(p.c_v * (0.03 - p.stop_gap) / math.cos(sensors.zeta_s[1]))
+    free = decide(obs, Relation(robot=0), sensors, p.with_overrides({"c22_brake_all_round": False}), 0.0, 0.0)
+    assert free.v_next == pytest.approx(0.26 + p.dt * p.c_v * (free.v_d - 0.26))
+    assert free.v_next > capped.v_next + 0.1
+    # square beside it (zeta = -90 deg) the robot does not close on the return: no cap
+    ir_beside = np.full(11, 0.8)
+    ir_beside[0] = 0.03
+    beside = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir_beside, target=(9.0, 0.0), leader=None)
+    assert decide(beside, Relation(robot=0), sensors, p, 0.0, 0.0).v_next == pytest.approx(free.v_next)
