@@ -466,8 +466,7 @@ def decide(
     v_next = dyn.clamp(v_next, p.v_min, p.v_max)
     if obstructed and p.c20_brake:  # C20: no faster than it can stop from, at once, not by eq. 15
         v_next = min(v_next, max(p.v_min, dyn.brake_speed(d_min, p.stop_gap, p.c_v)))
-    if v_toward < v_next:  # C22: toward no return faster than it can stop from, as C20
-        v_next = max(p.v_min, v_toward)
+    v_next = min(v_next, max(p.v_min, v_toward))  # C22: toward no return faster than it stops from
     return Decision(
         omega, v_next, phi_dot, f_obstacles, drive.rate, v_d, regime, masked, drive.attractors, tuple(forcelets), place
     )
