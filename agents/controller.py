@@ -38,6 +38,8 @@ class LeaderState:
     place: Place | None = None
     a: float = 0.0
     """C19: the leader's path acceleration, from its last two States (0: not known)."""
+    a_place: float = 0.0
+    """C23: the acceleration of the place relayed with them (the formation's; 0: not known)."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,13 @@ def lead_speed(j: LeaderState, p: Params) -> float:
     return j.a / p.c_v if p.c19_leader_acceleration else 0.0
 
 
+def line_lead_speed(j: LeaderState, p: Params) -> float:
+    """C23: a_place / c_v, C19's lead for a line follower from the formation's acceleration
+    (its relayed place's, C12) rather than its leader's own, whose swaying speed it would
+    pass on undamped down the line; added to eq. 18's v_d."""
+    return j.a_place / p.c_v if p.c23_line_lead else 0.0
+
+
 def standing_drive(obs: Observation, psi_d: float, speed: float, gain: float) -> FormationDrive:
     """C21: a line follower standing at its place while the formation stands turns to eq. 3's
     psi_d, square to the bearing of its leader (-k sin(phi - psi_d), eq. 6's form), without
@@ -196,7 +205,7 @@ def follower_drive(
         # C14: along the formation's heading (the relayed place's, C12), not the leader's own
         track = goal.phi if p.c14_lag_along_formation and goal is not None else j.phi
         lag = dyn.along_track_lag(obs.x, obs.y, j.x, j.y, track)
-        speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track)
+        speed = dyn.line_speed(j.v, lag, p.t2c_line, p.c3_line_along_track) + line_lead_speed(j, p)
         far = homing(obs, relation, j)
         attractors: tuple[tuple[float, float], ...] = ((p.k_line * k_app, psi_approach), (p.k_line * k_div, psi_divert))
         if p.c21_stand_beside and goal is not None and max(goal.v, speed) < p.stand_speed and not far:

@@ -1,7 +1,7 @@
 """The parameter table: every constant of the dynamics, with symbol, unit and default.
 
 Defaults are design.md section 5.1's constants that worked, with the
-corrections C1-C22 on (docs/dynamics.md).  ``paper_literal`` turns them off.
+corrections C1-C23 on (docs/dynamics.md).  ``paper_literal`` turns them off.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ CORRECTIONS = (
     "c20_brake",
     "c21_stand_beside",
     "c22_brake_all_round",
+    "c23_line_lead",
 )
 
 
@@ -122,6 +123,9 @@ class Params:
     )
     c22_brake_all_round: bool = _p(
         True, "C22", "", "C20 for every return: the speed toward it, v cos(zeta_s), no more than c_v (d_s - g_stop)"
+    )
+    c23_line_lead: bool = _p(
+        True, "C23", "", "eq. 18's v_d also leads by a_place / c_v, the relayed place's (the formation's) acceleration"
     )
     stand_speed: float = _p(0.005, "v_stand", "m/s", "C21: a relayed place, and eq. 18's v_d, slower than this stand")
     safety_gap: float = _p(0.05, "g_safe", "m", "C10: returns nearer are never masked (C1, C8), and slow eq. 16")

@@ -104,6 +104,8 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """C18, the team leader: its heading low-passed while it moves (``travel_heading``)."""
     leader_speed: tuple[int, int, float, float] | None = None
     """C19: the leader's last State used (robot, tick, v) and the acceleration it gave."""
+    place_speed: tuple[int, int, float, float] | None = None
+    """C23: the same for the speed of the place relayed with it (robot, tick, v_place)."""
 
 
 @dataclass(frozen=True)
@@ -264,9 +266,9 @@ def _watch_silence(state: AgentState, leader: int, message: State | None, tick: 
     )
 
 
-def leader_state(message: State, age_ticks: int, p: AgentParams, a_j: float = 0.0) -> LeaderState:
+def leader_state(message: State, age_ticks: int, p: AgentParams, a_j: float = 0.0, a_place: float = 0.0) -> LeaderState:
     """What is known of the leader; with compensation, extrapolated over the message's age;
-    ``a_j``: its acceleration (C19)."""
+    ``a_j``: its acceleration (C19); ``a_place``: its relayed place's (C23)."""
     x, y, place = message.x, message.y, message.place
     if p.params.compensate_latency and age_ticks > 0:
         horizon = age_ticks * p.dt
@@ -275,7 +277,7 @@ def leader_state(message: State, age_ticks: int, p: AgentParams, a_j: float = 0.
         if place is not None:
             step = place.v * horizon
             place = replace(place, x=place.x + step * math.cos(place.phi), y=place.y + step * math.sin(place.phi))
-    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot], place, a_j)
+    return LeaderState(x, y, message.phi, message.v, p.radii[message.robot], place, a_j, a_place)
 
 
 def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tuple[AgentState, str | None]:
@@ -306,16 +308,34 @@ def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tupl
 ACCELERATION_TICKS = 10
 
 
+Speed = tuple[int, int, float, float]
+"""A speed seen in a leader's State: (leader, tick, v) and the acceleration it gave."""
+
+
+def acceleration(last: Speed | None, robot: int, tick: int, v: float, dt: float) -> tuple[Speed | None, float]:
+    """(v_k - v_k') / ((k - k') dt) from the speed v of ``robot``'s State k and the last one
+    seen, k' < k (0 for the first, or across a gap of more than ACCELERATION_TICKS); with the
+    record to keep.  The same State again (or an older one, reordered) gives the last one's."""
+    if last is not None and last[0] == robot and tick <= last[1]:
+        return last, last[3]
+    a = 0.0
+    if last is not None and last[0] == robot and tick - last[1] <= ACCELERATION_TICKS:
+        a = (v - last[2]) / ((tick - last[1]) * dt)
+    return (robot, tick, v, a), a
+
+
 def leader_acceleration(state: AgentState, message: State, dt: float) -> tuple[AgentState, float]:
-    """C19: a_j = (v_k - v_k') / ((k - k') dt) over the leader's last two States k' < k
-    (0 for the first, or across a gap of more than ACCELERATION_TICKS)."""
-    last = state.leader_speed
-    if last is not None and last[0] == message.robot and message.tick <= last[1]:
-        return state, last[3]  # the same State again (or an older one, reordered)
-    a_j = 0.0
-    if last is not None and last[0] == message.robot and message.tick - last[1] <= ACCELERATION_TICKS:
-        a_j = (message.v - last[2]) / ((message.tick - last[1]) * dt)
-    return replace(state, leader_speed=(message.robot, message.tick, message.v, a_j)), a_j
+    """C19: a_j = (v_k - v_k') / ((k - k') dt) over the leader's last two States k' < k."""
+    record, a_j = acceleration(state.leader_speed, message.robot, message.tick, message.v, dt)
+    return (state if record is state.leader_speed else replace(state, leader_speed=record)), a_j
+
+
+def place_acceleration(state: AgentState, message: State, dt: float) -> tuple[AgentState, float]:
+    """C23: the acceleration of the formation, that of the place relayed with the leader's
+    last two States (C12; the leader's own speed when it relays none: the team leader)."""
+    v = message.v if message.place is None else message.place.v
+    record, a_place = acceleration(state.place_speed, message.robot, message.tick, v, dt)
+    return (state if record is state.place_speed else replace(state, place_speed=record)), a_place
 
 
 def travel_heading(phibar: float | None, phi: float, v: float, dt: float, length: float) -> float:
@@ -364,10 +384,12 @@ def agent_step(
                 return state, None, None
             message = None
         if message is not None:
-            age, a_j = tick - message.tick, 0.0
+            age, a_j, a_place = tick - message.tick, 0.0, 0.0
             if p.params.c19_leader_acceleration:
                 state, a_j = leader_acceleration(state, message, p.dt)
-            leader = leader_state(message, age, p, a_j)
+            if p.params.c23_line_lead:
+                state, a_place = place_acceleration(state, message, p.dt)
+            leader = leader_state(message, age, p, a_j, a_place)
     state, event = policy_event(state, effective, p)
     if effective.leader is None and p.params.c18_travel_heading:
         phibar = travel_heading(state.phibar, sense.phi, state.v, p.params.dt, p.params.travel_length)

@@ -1,4 +1,4 @@
-"""Corrections C1-C22 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
+"""Corrections C1-C23 (design.md 5.1, docs/dynamics.md): the literal form fails as stated, the corrected converges.
 
 Each case lives in tests/cases/<case>.toml.  "Literal" is --paper-literal
 (every correction off); "corrected" the defaults; "without" the defaults with
@@ -8,6 +8,7 @@ only the correction under test off.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from agents.controller import (
     followers_by_leader,
     formation_speed,
     lead_speed,
+    line_lead_speed,
     standing_drive,
 )
 from agents.formations import make_star_a, star_gaps
@@ -33,9 +35,11 @@ from agents.step import (
     agent_step,
     follow,
     leader_acceleration,
+    place_acceleration,
     receive_liveliness,
     travel_heading,
 )
+from deploy.runconfig import phase_specs
 from protocol.messages import Place, Relation, Sense, SensorSpec, State
 from recording.metrics import follower_errors, reference_headings
 from tests.conftest import CaseRun, run_case
@@ -234,9 +238,16 @@ def test_c10_safety_gap() -> None:
 
 
 def test_c11_pass_behind() -> None:
-    # C12 (robot 4 homes on the place relayed from robot 3's place) also avoids this lock, and
-    # C22 slows the locked pair (it does not converge either way, 1.3 m off with C22)
-    without = run_case("c11-line-lock", c11_pass_behind=False, c12_relayed_places=False, c22_brake_all_round=False)
+    # C12 (robot 4 homes on the place relayed from robot 3's place) also avoids this lock, as
+    # does C23 (the line converges at 42.1 s with C11 and C12 off), and C22 slows the locked
+    # pair (it does not converge either way, 1.3 m off with C22)
+    without = run_case(
+        "c11-line-lock",
+        c11_pass_behind=False,
+        c12_relayed_places=False,
+        c22_brake_all_round=False,
+        c23_line_lead=False,
+    )
     assert not without.phase()["converged"], without.phase()
     assert without.phase()["final_error_m"] > 5.0  # robots 3 and 4 drive off locked side by side
     corrected = run_case("c11-line-lock")
@@ -616,7 +627,8 @@ def test_c21_line_stands_square_to_its_leaders_when_the_team_stops() -> None:
     assert corrected.phase()["on_time"], corrected.phase()
     assert corrected.summary["collisions"] == 0
     assert np.all(_off_square(corrected)[1:] < 0.5), _off_square(corrected)
-    without = run_case("c21-line-stand", c21_stand_beside=False)
+    # C23 (the line's lead as the formation slows) also carries it: 0.057 m off with C21 off
+    without = run_case("c21-line-stand", c21_stand_beside=False, c23_line_lead=False)
     assert not without.phase()["converged"], without.phase()
     assert np.max(_off_square(without)[1:]) > 3.0, _off_square(without)
 
@@ -676,3 +688,67 @@ def test_c22_caps_the_speed_toward_every_return() -> None:
     ir_beside[0] = 0.03
     beside = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir_beside, target=(9.0, 0.0), leader=None)
     assert decide(beside, Relation(robot=0), sensors, p, 0.0, 0.0).v_next == pytest.approx(free.v_next)
+
+
+def _relative_errors(run: CaseRun) -> np.ndarray:
+    """Each follower's distance from its place over the run, in units of D (T, N; NaN for
+    robot 0), as the phase's measure takes it."""
+    poses = run.poses
+    phibar = reference_headings(poses[:, :, 2], run.scenario.dt)
+    relations = phase_specs(run.scenario)[0].relations
+    errors, scale = follower_errors(poses, phibar, relations, np.array([r.radius for r in run.scenario.robots]))
+    result: np.ndarray = errors / scale
+    return result
+
+
+def test_c23_line_holds_its_places_from_a_standing_start() -> None:
+    # a line of 11 at d = 0.512 m starts in formation at rest: without C23 the start reaches
+    # each follower half a second after its leader and the line's far half falls behind
+    corrected = run_case("c23-line-start")
+    assert corrected.phase()["on_time"], corrected.phase()
+    assert corrected.phase()["settling_s"] < 1.0, corrected.phase()
+    assert corrected.summary["collisions"] == 0
+    assert np.nanmax(_relative_errors(corrected)) < 0.1
+    without = run_case("c23-line-start", c23_line_lead=False)
+    assert not without.phase()["converged"], without.phase()
+    errors = _relative_errors(without)
+    assert np.nanmax(errors) > 0.15, np.nanmax(errors)
+    tick, robot = np.unravel_index(np.nanargmax(errors), errors.shape)
+    assert robot >= 6, robot  # in the line's far half
+
+
+def test_c23_line_speed_leads_by_the_formations_acceleration() -> None:
+    obs, relation = _line_follower(0.2)
+    assert obs.leader is not None
+    # the leader itself speeds up at 0.5 m/s^2 as it sways; the formation at 0.1
+    accelerating = replace(obs, leader=replace(obs.leader, a=0.5, a_place=0.1))
+    p = Params()
+    steady = decide(obs, relation, _sensors(), p, 0.0, 0.0).v_d
+    lead = decide(accelerating, relation, _sensors(), p, 0.0, 0.0).v_d - steady
+    assert lead == pytest.approx(0.1 / p.c_v)
+    assert accelerating.leader is not None
+    assert line_lead_speed(accelerating.leader, p) == pytest.approx(0.1 / p.c_v)
+    without = p.with_overrides({"c23_line_lead": False})
+    assert line_lead_speed(accelerating.leader, without) == 0.0
+    assert decide(accelerating, relation, _sensors(), without, 0.0, 0.0).v_d == pytest.approx(
+        decide(obs, relation, _sensors(), without, 0.0, 0.0).v_d
+    )
+
+
+def test_c23_formation_acceleration_from_the_places_relayed() -> None:
+    team = {0: Relation(robot=0), 1: Relation(robot=1, leader=0, kind="line", d=0.5, side=1)}
+    state = AgentState(team=team, followers=followers_by_leader(team.values(), {0: 0.1, 1: 0.1}))
+
+    def told(tick: int, v: float, v_place: float | None) -> State:
+        place = None if v_place is None else Place(x=0.0, y=0.0, phi=0.0, v=v_place)
+        return State(tick=tick, t_s=tick * 0.05, robot=0, x=0.0, y=0.0, phi=0.0, v=v, place=place)
+
+    state, a_place = place_acceleration(state, told(10, 0.2, 0.1), 0.05)
+    assert a_place == 0.0  # the first State: not known
+    state, a_place = place_acceleration(state, told(12, 0.3, 0.12), 0.05)
+    assert a_place == pytest.approx(0.02 / (2 * 0.05))  # the place's speed, not the leader's
+    assert place_acceleration(state, told(11, 0.0, 0.0), 0.05) == (state, a_place)  # older: reordered
+    # the team leader relays no place: its own speed is the formation's
+    fresh = AgentState(team=team, followers=state.followers)
+    fresh, _ = place_acceleration(fresh, told(10, 0.2, None), 0.05)
+    assert place_acceleration(fresh, told(11, 0.21, None), 0.05)[1] == pytest.approx(0.01 / 0.05)
