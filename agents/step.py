@@ -68,6 +68,10 @@ def agent_params(config: RunConfig, robot: int, params: Params, lockstep: bool =
     )
 
 
+Speed = tuple[int, int, float, float]
+"""A speed seen in a leader's State: (leader, tick, v) and the acceleration it gave."""
+
+
 class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """What one agent carries from tick to tick.
 
@@ -102,9 +106,9 @@ class AgentState(msgspec.Struct, frozen=True, kw_only=True):
     """This robot's place in formation for its next State (C12; None: its pose)."""
     phibar: float | None = None
     """C18, the team leader: its heading low-passed while it moves (``travel_heading``)."""
-    leader_speed: tuple[int, int, float, float] | None = None
+    leader_speed: Speed | None = None
     """C19: the leader's last State used (robot, tick, v) and the acceleration it gave."""
-    place_speed: tuple[int, int, float, float] | None = None
+    place_speed: Speed | None = None
     """C23: the same for the speed of the place relayed with it (robot, tick, v_place)."""
 
 
@@ -308,11 +312,7 @@ def policy_event(state: AgentState, effective: Relation, p: AgentParams) -> tupl
 ACCELERATION_TICKS = 10
 
 
-Speed = tuple[int, int, float, float]
-"""A speed seen in a leader's State: (leader, tick, v) and the acceleration it gave."""
-
-
-def acceleration(last: Speed | None, robot: int, tick: int, v: float, dt: float) -> tuple[Speed | None, float]:
+def acceleration(last: Speed | None, robot: int, tick: int, v: float, dt: float) -> tuple[Speed, float]:
     """(v_k - v_k') / ((k - k') dt) from the speed v of ``robot``'s State k and the last one
     seen, k' < k (0 for the first, or across a gap of more than ACCELERATION_TICKS); with the
     record to keep.  The same State again (or an older one, reordered) gives the last one's."""
