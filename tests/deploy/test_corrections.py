@@ -39,7 +39,6 @@ from agents.step import (
     receive_liveliness,
     travel_heading,
 )
-from deploy.runconfig import phase_specs
 from protocol.messages import Place, Relation, Sense, SensorSpec, State
 from recording.metrics import follower_errors, reference_headings
 from tests.conftest import CaseRun, run_case
@@ -688,17 +687,6 @@ def test_c22_caps_the_speed_toward_every_return() -> None:
     ir_beside[0] = 0.03
     beside = Observation(x=0.0, y=0.0, phi=0.0, v=0.26, radius=0.1, ir_m=ir_beside, target=(9.0, 0.0), leader=None)
     assert decide(beside, Relation(robot=0), sensors, p, 0.0, 0.0).v_next == pytest.approx(free.v_next)
-
-
-def _relative_errors(run: CaseRun) -> np.ndarray:
-    """Each follower's distance from its place over the run, in units of D (T, N; NaN for
-    robot 0), as the phase's measure takes it."""
-    poses = run.poses
-    phibar = reference_headings(poses[:, :, 2], run.scenario.dt)
-    relations = phase_specs(run.scenario)[0].relations
-    errors, scale = follower_errors(poses, phibar, relations, np.array([r.radius for r in run.scenario.robots]))
-    result: np.ndarray = errors / scale
-    return result
 
 
 def test_c23_line_holds_its_places_from_a_standing_start() -> None:
